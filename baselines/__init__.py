@@ -1,0 +1,1 @@
+"""Reference meta-RL agents for mtbench (PEARL, Modular PEARL). Filled by later issues."""

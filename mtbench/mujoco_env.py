@@ -1,0 +1,124 @@
+"""The shared MuJoCo base: a fast step, divergence handling, headless rendering.
+
+It keeps gymnasium's MujocoEnv conventions (``env.unwrapped.model``, ``.data``, ``.frame_skip``,
+``.dt``, ``.init_qpos``, ``.init_qvel``, ``set_state``, ``render_mode="rgb_array"``) without its
+per-step cost: a family's step is one ``mj_step(model, data, nstep=frame_skip)`` plus reading a
+few numbers as Python floats. Nothing is allocated per step except the observation array the
+caller keeps (a fresh one each step, so a replay buffer never aliases a reused buffer) and the
+info dict.
+
+Divergence: MuJoCo resets the state itself when qpos, qvel or qacc turns NaN, infinite or huge
+(its ``BADQPOS/BADQVEL/BADQACC`` warnings). The base watches those warning counters; a step in
+which one rises ends the episode (``truncated=True``, reward 0, ``info["physics_diverged"] =
+True``) with the finite, reset observation, so no NaN reaches a replay buffer.
+
+Rendering: ``render_mode="rgb_array"`` or ``"depth_array"``, headless through EGL. Unless
+``MUJOCO_GL`` is already set (or a display is present), importing this module sets it to ``egl``,
+which works on a CPU-only machine with Mesa's software renderer. Shadows are off by default
+(``shadows=True`` turns them on; they cost more than the rest of a software-rendered frame).
+"""
+
+from __future__ import annotations
+
+import os
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
+from importlib import resources  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mtbench.task import TaskDistribution  # noqa: E402
+from mtbench.task_env import TaskEnv  # noqa: E402
+
+_DIVERGENCE_WARNINGS = slice(int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC) + 1)
+assert _DIVERGENCE_WARNINGS.stop - _DIVERGENCE_WARNINGS.start == 3
+
+
+def asset_path(name: str) -> str:
+    """The path of an MJCF file shipped in ``mtbench/assets``."""
+    return str(resources.files("mtbench") / "assets" / name)
+
+
+class MujocoEnv(TaskEnv):
+    """A :class:`TaskEnv` on a MuJoCo model.
+
+    Args:
+        model_file: an MJCF file name in ``mtbench/assets``.
+        frame_skip: physics steps per env step.
+        task_distribution, reward_mode, render_mode: see :class:`TaskEnv`.
+        width, height: rendered image size in pixels.
+        camera: a camera name in the model, or -1 for the free camera.
+        shadows: render shadows (slow in software).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 20}
+
+    def __init__(self, model_file: str, frame_skip: int, *, task_distribution: TaskDistribution,
+                 reward_mode: str, render_mode: str | None = None, width: int = 480, height: int = 480,
+                 camera: str | int = -1, shadows: bool = False):
+        self.model = mujoco.MjModel.from_xml_path(asset_path(model_file))
+        self.data = mujoco.MjData(self.model)
+        self.frame_skip = int(frame_skip)
+        if self.frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
+        self.init_qpos = self.data.qpos.copy()
+        self.init_qvel = self.data.qvel.copy()
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+        if isinstance(camera, str) and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            names = [self.model.camera(i).name for i in range(self.model.ncam)]
+            raise ValueError(f"camera {camera!r} is not in the model; cameras: {names + [-1]}")
+        self._camera, self._width, self._height, self._shadows = camera, int(width), int(height), bool(shadows)
+        self._renderer: mujoco.Renderer | None = None
+        self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
+        super().__init__(task_distribution, reward_mode, render_mode)
+
+    @property
+    def dt(self) -> float:
+        """Seconds of simulated time per env step."""
+        return self.model.opt.timestep * self.frame_skip
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Set the joint positions and velocities, and recompute derived quantities."""
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        mujoco.mj_forward(self.model, self.data)
+
+    def _reset_physics(self) -> None:
+        """Back to the model's initial state (time 0, zero controls, warnings cleared)."""
+        mujoco.mj_resetData(self.model, self.data)
+
+    def _simulate(self, action: np.ndarray) -> bool:
+        """Apply ``action`` as controls for ``frame_skip`` steps; True if the physics diverged."""
+        data = self.data
+        before = sum(self._warnings[_DIVERGENCE_WARNINGS].tolist())
+        data.ctrl[:] = action
+        mujoco.mj_step(self.model, data, nstep=self.frame_skip)
+        return sum(self._warnings[_DIVERGENCE_WARNINGS].tolist()) != before
+
+    def _diverged(self):
+        """The step result that ends an episode whose physics diverged (see the module docstring)."""
+        return self._observe(), 0.0, False, True, {"physics_diverged": True}
+
+    def _observe(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def render(self):
+        if self.render_mode is None:
+            raise RuntimeError(f"render() needs a render_mode; make the env with render_mode in "
+                               f"{self.metadata['render_modes']}")
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self._shadows
+            if self.render_mode == "depth_array":
+                self._renderer.enable_depth_rendering()
+        self._renderer.update_scene(self.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()

@@ -1,0 +1,83 @@
+"""The id table: every registered mtbench id with its metadata, registered with gymnasium once.
+
+Entry points are strings, so ``import mtbench`` imports no family module (and no MuJoCo) until an
+env is made. The metadata here (types, sizes, episode length) is what ``mtbench list`` prints
+without building an env; a test checks it against the built env, so it cannot drift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+
+from mtbench.task_env import REWARD_MODES
+
+NAMESPACE = "mtbench"
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """One registered id and what ``mtbench list`` says about it."""
+
+    id: str
+    family: str
+    entry_point: str
+    types: tuple[str, ...]
+    obs_dim: int
+    act_dim: int
+    max_episode_steps: int
+    description: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    reward_modes: tuple[str, ...] = REWARD_MODES
+    has_oracle: bool = True
+
+
+def _family(family: str, entry_point: str, ids: dict[str, tuple[str, ...]], obs_dim: int, act_dim: int,
+            steps: int, body: str, doing: dict[str, str], has_oracle: bool = True) -> list[EnvInfo]:
+    return [EnvInfo(id=f"{NAMESPACE}/{name}-v0", family=family, entry_point=entry_point, types=types,
+                    obs_dim=obs_dim, act_dim=act_dim, max_episode_steps=steps,
+                    description=f"{body}: {' or '.join(doing[t] for t in types)}", kwargs={"types": types},
+                    has_oracle=has_oracle)
+            for name, types in ids.items()]
+
+
+_ENVS: tuple[EnvInfo, ...] = tuple(
+    _family("point", "mtbench.tasks.point:PointEnv",
+            {"PointDir": ("dir",), "PointGoal": ("goal",), "PointDirGoal": ("dir", "goal")},
+            obs_dim=2, act_dim=2, steps=20, body="2-D point (numpy)",
+            doing={"dir": "move along a direction", "goal": "move to a goal and stay"})
+    + _family("wheel", "mtbench.tasks.wheel:WheelEnv",
+              {"WheelDir": ("dir",), "WheelGoal": ("goal",), "WheelDirGoal": ("dir", "goal")},
+              obs_dim=10, act_dim=2, steps=200, body="two-wheeled robot (MuJoCo)",
+              doing={"dir": "drive along a direction", "goal": "drive to a goal and stop"})
+)
+_BY_ID = {info.id: info for info in _ENVS}
+
+
+def list_envs(family: str | None = None) -> tuple[EnvInfo, ...]:
+    """Every registered id's metadata, in table order (optionally one family's)."""
+    if family is None:
+        return _ENVS
+    families = sorted({info.family for info in _ENVS})
+    if family not in families:
+        raise ValueError(f"family {family!r} is not one of {families}")
+    return tuple(info for info in _ENVS if info.family == family)
+
+
+def env_info(env_id: str) -> EnvInfo:
+    """The metadata of ``env_id``; a ValueError naming the registered ids if it is unknown."""
+    try:
+        return _BY_ID[env_id]
+    except KeyError:
+        raise ValueError(f"unknown mtbench id {env_id!r}; registered ids: {sorted(_BY_ID)}") from None
+
+
+def register_all() -> None:
+    """Register every id with gymnasium (a no-op when already registered)."""
+    for info in _ENVS:
+        if info.id in gym.registry:
+            continue
+        gym.register(id=info.id, entry_point=info.entry_point, max_episode_steps=info.max_episode_steps,
+                     kwargs=dict(info.kwargs))

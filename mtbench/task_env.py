@@ -1,0 +1,126 @@
+"""The task-switching gymnasium env every mtbench family builds on.
+
+It owns what is common to all families and nothing else: the task distribution, the current task
+(switched by ``reset(options={"task": task})`` or :meth:`TaskEnv.set_task`), the reward mode, the
+action check, and the ``task_type`` / ``task_index`` keys of every info dict. A family supplies
+three methods: ``_apply_task(task)`` (choose the reward function, move markers),
+``_reset_state() -> obs`` and ``_transition(action) -> (obs, reward, terminated, truncated, info)``.
+MuJoCo families get the last two half-written by :class:`mtbench.mujoco_env.MujocoEnv`.
+
+Actions: the wrong shape, or any NaN or infinity, raises ValueError. A finite action outside the
+action space is clipped to it, and the clipped action is what the reward's control cost sees.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from mtbench.task import Task, TaskDistribution
+
+REWARD_MODES = ("original", "balanced")
+RESET_OPTIONS = ("task",)
+
+
+def family_options(cls):
+    """Make an unknown keyword option of ``cls`` a TypeError that lists the valid options."""
+    init = cls.__init__
+    valid = [name for name in inspect.signature(init).parameters if name != "self"]
+
+    @functools.wraps(init)
+    def checked_init(self, *args, **kwargs):
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise TypeError(f"{cls.__name__} got unknown option(s) {unknown}; valid options: {valid}")
+        init(self, *args, **kwargs)
+
+    cls.__init__ = checked_init
+    return cls
+
+
+def check_reward_mode(reward_mode: str) -> str:
+    if reward_mode not in REWARD_MODES:
+        raise ValueError(f"reward_mode {reward_mode!r} is not one of {REWARD_MODES}")
+    return reward_mode
+
+
+class TaskEnv(gym.Env):
+    """A gymnasium env over a :class:`TaskDistribution`; the current task persists until changed."""
+
+    def __init__(self, task_distribution: TaskDistribution, reward_mode: str, render_mode: str | None = None):
+        self.task_distribution = task_distribution
+        self.reward_mode = check_reward_mode(reward_mode)
+        render_modes = self.metadata.get("render_modes", [])
+        if render_mode is not None and render_mode not in render_modes:
+            raise ValueError(f"render_mode {render_mode!r} is not one of {render_modes + [None]}")
+        self.render_mode = render_mode
+        low, high = self.action_space.low, self.action_space.high
+        self._action_shape = self.action_space.shape
+        # A box with one bound for every dimension gets a scalar-bound fast path.
+        self._uniform_bounds = (float(low.min()), float(high.max())) if (
+            np.all(low == low.flat[0]) and np.all(high == high.flat[0])) else None
+        self._task: Task | None = None
+        self.set_task(task_distribution.train_tasks[0] if task_distribution.train_tasks
+                      else task_distribution.sample(1, seed=0)[0])
+
+    @property
+    def task(self) -> Task:
+        """The current task."""
+        return self._task
+
+    def set_task(self, task: Task) -> None:
+        """Switch to ``task`` at once (the next step is rewarded by it); the state is not reset."""
+        self.task_distribution.check(task)
+        self._task = task
+        self._task_info = {"task_type": task.type, "task_index": task.index}
+        self._apply_task(task)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if options:
+            unknown = sorted(set(options) - set(RESET_OPTIONS))
+            if unknown:
+                raise ValueError(f"unknown reset option(s) {unknown}; valid options: {list(RESET_OPTIONS)}")
+            if "task" in options:
+                self.set_task(options["task"])
+        obs = self._reset_state()
+        return obs, dict(self._task_info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self._transition(self._check_action(action))
+        info.update(self._task_info)
+        return obs, reward, terminated, truncated, info
+
+    def _check_action(self, action) -> np.ndarray:
+        """``action`` as a float64 array inside the action space; ValueError if malformed."""
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"action must be numeric with shape {self._action_shape}, got {action!r}") from error
+        if a.shape != self._action_shape:
+            raise ValueError(f"action has shape {a.shape}, expected {self._action_shape} "
+                             f"(the env's action_space is {self.action_space})")
+        values = a.ravel().tolist()
+        if not math.isfinite(sum(values)) and not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or infinity: {action!r}")
+        if self._uniform_bounds is not None:
+            low, high = self._uniform_bounds
+            if min(values) >= low and max(values) <= high:
+                return a
+            return np.clip(a, low, high)
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
+    # What a family supplies (see the module docstring).
+    def _apply_task(self, task: Task) -> None:
+        raise NotImplementedError
+
+    def _reset_state(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _transition(self, action: np.ndarray):
+        raise NotImplementedError

@@ -1,0 +1,186 @@
+"""Tests over every registered id: the registry-wide contract of DESIGN.md."""
+
+import importlib
+import json
+import math
+import subprocess
+import sys
+import re
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mtbench
+from tests.conftest import ALL_IDS
+from tests.helpers import observation_table_size
+
+
+def rollout(env, seed, steps, action_seed=0, task=None):
+    options = {"task": task} if task is not None else None
+    obs, info = env.reset(seed=seed, options=options)
+    rng = np.random.default_rng(action_seed)
+    observations, rewards, infos = [obs], [], [info]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        observations.append(obs)
+        rewards.append(reward)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return np.array(observations), np.array(rewards), infos
+
+
+def test_every_id_is_registered_with_its_metadata():
+    assert ALL_IDS, "no ids registered"
+    for info in mtbench.list_envs():
+        spec = gym.spec(info.id)
+        assert spec.max_episode_steps == info.max_episode_steps
+        assert isinstance(spec.entry_point, str)
+        assert info.reward_modes == mtbench.REWARD_MODES
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_gymnasium_check_env_passes(env_id, make_env):
+    env = make_env(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # Unbounded observations are the norm for MuJoCo bodies (gymnasium's own envs warn too).
+        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is")
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_metadata_matches_the_env_and_its_docstring(env_id, make_env):
+    info = mtbench.env_info(env_id)
+    env = make_env(env_id)
+    base = env.unwrapped
+    assert base.task_distribution.types == info.types
+    assert env.observation_space.shape == (info.obs_dim,)
+    assert env.action_space.shape == (info.act_dim,)
+    module = importlib.import_module(type(base).__module__)
+    declared, listed = observation_table_size(module.__doc__)
+    assert declared == listed == info.obs_dim
+    assert module.MAX_EPISODE_STEPS == info.max_episode_steps
+    for task_type in info.types:
+        assert f"| {task_type} |" in module.__doc__, f"no row for {task_type!r} in the task-type table"
+    assert info.id in module.__doc__
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+@pytest.mark.parametrize("reward_mode", mtbench.REWARD_MODES)
+def test_same_seed_and_actions_give_identical_episodes(env_id, reward_mode, make_env):
+    task = make_env(env_id).unwrapped.task_distribution.test_tasks[-1]
+    a = rollout(make_env(env_id, reward_mode=reward_mode), seed=7, steps=50, task=task)
+    b = rollout(make_env(env_id, reward_mode=reward_mode), seed=7, steps=50, task=task)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+@pytest.mark.parametrize("reward_mode", mtbench.REWARD_MODES)
+def test_rewards_are_finite_and_sum_of_terms_and_infos_carry_the_task(env_id, reward_mode, make_env):
+    env = make_env(env_id, reward_mode=reward_mode)
+    dist = env.unwrapped.task_distribution
+    for task in dist.train_tasks[:2] + dist.test_tasks[:2]:
+        observations, rewards, infos = rollout(env, seed=1, steps=10_000, task=task)
+        assert len(rewards) == mtbench.env_info(env_id).max_episode_steps  # only TimeLimit ends it
+        assert np.all(np.isfinite(observations)) and np.all(np.isfinite(rewards))
+        assert observations.std(axis=0).max() > 0, "the observation never changes"
+        for reward, info in zip(rewards, infos[1:]):
+            terms = {k: v for k, v in info.items() if k.startswith("reward_")}
+            assert terms, "no reward_<term> entries in info"
+            assert math.isclose(sum(terms.values()), reward, rel_tol=1e-9, abs_tol=1e-9)
+        for info in infos:
+            assert info["task_type"] == task.type and info["task_index"] == task.index
+        if task.type == "goal":
+            assert all(isinstance(info["success"], bool) for info in infos[1:])
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_task_switching_by_reset_option_and_set_task(env_id, make_env):
+    env = make_env(env_id)
+    base = env.unwrapped
+    dist = base.task_distribution
+    first, other = dist.train_tasks[0], dist.test_tasks[-1]
+    _, info = env.reset(seed=0, options={"task": other})
+    assert base.task == other and (info["task_type"], info["task_index"]) == (other.type, other.index)
+    _, info = env.reset(seed=0)
+    assert base.task == other, "the task must stay until changed"
+    base.set_task(first)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert (info["task_type"], info["task_index"]) == (first.type, first.index)
+    sampled = dist.sample(1, seed=5)[0]
+    env.reset(options={"task": sampled})
+    assert base.task == sampled
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_bad_input_gets_clear_errors(env_id, make_env):
+    with pytest.raises(ValueError, match=r"reward_mode 'fair' is not one of \('original', 'balanced'\)"):
+        gym.make(env_id, reward_mode="fair")
+    with pytest.raises(TypeError, match=r"unknown option\(s\) \['goal_radius_typo'\]; valid options: .*reward_mode"):
+        gym.make(env_id, goal_radius_typo=1.0)
+    with pytest.raises(ValueError, match=r"must be a non-empty subset of \('dir', 'goal'\)"):
+        gym.make(env_id, types=("dir", "push"))
+    env = make_env(env_id)
+    base = env.unwrapped
+    env.reset(seed=0)
+    shape = env.action_space.shape
+    with pytest.raises(ValueError, match=rf"action has shape \(3,\), expected {re.escape(str(shape))}"):
+        env.step(np.zeros(3))
+    for bad in (np.nan, np.inf, -np.inf):
+        action = np.zeros(shape)
+        action[0] = bad
+        with pytest.raises(ValueError, match="NaN or infinity"):
+            env.step(action)
+    with pytest.raises(ValueError, match="numeric"):
+        env.step("left")
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['tsk'\]"):
+        env.reset(options={"tsk": base.task})
+    other = "mtbench/PointDir-v0" if not env_id.startswith("mtbench/Point") else "mtbench/WheelDir-v0"
+    foreign = make_env(other).unwrapped.task_distribution.train_tasks[0]
+    with pytest.raises(ValueError, match="comes from distribution"):
+        env.reset(options={"task": foreign})
+    wrong_type = mtbench.Task("push", {}, 0, "sampled", base.task_distribution.name)
+    with pytest.raises(ValueError, match="'push' is not one of this distribution's types"):
+        base.set_task(wrong_type)
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_out_of_range_actions_are_clipped(env_id, make_env):
+    task = make_env(env_id).unwrapped.task_distribution.train_tasks[0]
+    big, clipped = make_env(env_id), make_env(env_id)
+    big.reset(seed=0, options={"task": task})
+    clipped.reset(seed=0, options={"task": task})
+    action = np.full(big.action_space.shape, 5.0)
+    action[-1] = -7.0
+    a = big.step(action)
+    b = clipped.step(np.clip(action, -1.0, 1.0))
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1]
+
+
+def test_unknown_ids_are_named():
+    with pytest.raises(gym.error.NameNotFound, match="WheelDirGol"):
+        gym.make("mtbench/WheelDirGol-v0")
+    with pytest.raises(gym.error.VersionNotFound, match="v0"):
+        gym.make("mtbench/WheelDirGoal-v9")
+    with pytest.raises(ValueError, match=r"unknown mtbench id 'mtbench/Nope-v0'; registered ids: .*WheelDirGoal-v0"):
+        mtbench.env_info("mtbench/Nope-v0")
+    with pytest.raises(ValueError, match=r"family 'ant' is not one of \['point', 'wheel'\]"):
+        mtbench.list_envs("ant")
+
+
+def test_make_without_prior_import_and_without_torch():
+    code = ("import json, sys, gymnasium as gym\n"
+            "env = gym.make('mtbench:mtbench/WheelDirGoal-v0')\n"
+            "env.reset(seed=0); env.step(env.action_space.sample())\n"
+            "assert 'torch' not in sys.modules, 'mtbench imported torch'\n"
+            "print(json.dumps([t.to_dict() for t in env.unwrapped.task_distribution.train_tasks]))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    here = gym.make("mtbench/WheelDirGoal-v0").unwrapped.task_distribution.train_tasks
+    assert [mtbench.Task.from_dict(d) for d in json.loads(out.stdout)] == list(here)

@@ -1,0 +1,130 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mtbench.task import Params, Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
+
+
+def make_dist(**kwargs):
+    args = dict(num_train_tasks=10, num_test_tasks=6, seed=3)
+    args.update(kwargs)
+    return TaskDistribution("toy-dir-goal", [angle_task("dir"), disk_goal_task("goal", 2.0)], **args)
+
+
+def test_task_is_frozen_hashable_and_json_round_trips():
+    task = make_dist().train_tasks[1]
+    assert task.type == "goal" and task.split == "train" and task.index == 1 and task.source == "toy-dir-goal"
+    with pytest.raises(AttributeError):
+        task.type = "dir"
+    with pytest.raises(TypeError):
+        task.params["goal"] = (0.0, 0.0)
+    assert Task.from_json(task.to_json()) == task
+    assert hash(Task.from_dict(json.loads(json.dumps(task.to_dict())))) == hash(task)
+    assert isinstance(task.params["goal"], tuple) and all(type(v) is float for v in task.params["goal"])
+    assert len({task, Task.from_json(task.to_json())}) == 1
+
+
+def test_task_rejects_bad_fields():
+    with pytest.raises(ValueError, match="split 'valid'"):
+        Task("dir", {"direction": 0.0}, 0, "valid", "x")
+    with pytest.raises(ValueError, match="index"):
+        Task("dir", {"direction": 0.0}, -1, "train", "x")
+    with pytest.raises(ValueError, match="finite"):
+        Task("dir", {"direction": float("nan")})
+    with pytest.raises(ValueError, match="exactly the keys"):
+        Task.from_dict({"type": "dir", "params": {}})
+
+
+def test_params_compare_like_dicts():
+    assert Params({"goal": np.array([1.0, 2.0])}) == {"goal": (1.0, 2.0)}
+    assert Params({"a": 1}) != Params({"a": 2})
+
+
+def test_types_alternate_and_splits_are_disjoint():
+    dist = make_dist()
+    assert dist.types == ("dir", "goal")
+    assert [t.type for t in dist.train_tasks] == ["dir", "goal"] * 5
+    assert [t.index for t in dist.test_tasks] == list(range(6))
+    train = {(t.type, t.params) for t in dist.train_tasks}
+    assert train.isdisjoint({(t.type, t.params) for t in dist.test_tasks})
+
+
+def test_same_arguments_same_tasks_other_seed_other_tasks():
+    assert make_dist().train_tasks == make_dist().train_tasks
+    assert make_dist().test_tasks == make_dist().test_tasks
+    assert make_dist().train_tasks != make_dist(seed=4).train_tasks
+
+
+def test_tasks_are_identical_across_processes():
+    code = ("import json; from tests.test_task import make_dist; "
+            "print(json.dumps([t.to_dict() for t in make_dist().train_tasks + make_dist().test_tasks]))")
+    root = __file__.rsplit("/tests/", 1)[0]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
+    dist = make_dist()
+    assert [Task.from_dict(d) for d in json.loads(out.stdout)] == list(dist.train_tasks + dist.test_tasks)
+
+
+def test_sample_is_reproducible_and_new():
+    dist = make_dist()
+    a, b = dist.sample(8, seed=0), dist.sample(8, seed=0)
+    assert a == b and a != dist.sample(8, seed=1)
+    assert all(t.split == "sampled" for t in a)
+    assert {t.params for t in a}.isdisjoint({t.params for t in dist.train_tasks})
+    rng = np.random.default_rng(0)
+    assert len(dist.sample(3, seed=rng)) == 3
+    assert dist.sample(0, seed=0) == ()
+
+
+@pytest.mark.parametrize("n", [-1, 2.5, "3"])
+def test_sample_rejects_a_bad_count(n):
+    with pytest.raises(ValueError, match="number of tasks"):
+        make_dist().sample(n, seed=0)
+
+
+def test_sampling_never_touches_the_global_rng():
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    make_dist().sample(5, seed=1)
+    assert np.array_equal(np.random.get_state()[1], before)
+
+
+def test_check_accepts_members_and_rejects_strangers():
+    dist = make_dist()
+    for task in dist.train_tasks + dist.test_tasks + dist.sample(2, seed=0):
+        assert dist.check(task) is task
+    with pytest.raises(ValueError, match="comes from distribution 'other'"):
+        dist.check(Task("dir", {"direction": 0.0}, 0, "sampled", "other"))
+    with pytest.raises(ValueError, match=r"'push' is not one of .*\('dir', 'goal'\)"):
+        dist.check(Task("push", {}, 0, "sampled", "toy-dir-goal"))
+    with pytest.raises(ValueError, match="parameters"):
+        dist.check(Task("goal", {"direction": 0.0}, 0, "sampled", "toy-dir-goal"))
+    with pytest.raises(ValueError, match="shape"):
+        dist.check(Task("goal", {"goal": 1.0}, 0, "sampled", "toy-dir-goal"))
+    stranger = make_dist(seed=9).train_tasks[0]
+    with pytest.raises(ValueError, match="not in this distribution's train tasks"):
+        dist.check(stranger)
+    with pytest.raises(TypeError, match="mtbench.Task"):
+        dist.check({"type": "dir"})
+
+
+def test_fixed_types_need_test_is_train():
+    types = [fixed_task("forward"), fixed_task("backward")]
+    with pytest.raises(ValueError, match="test_is_train"):
+        TaskDistribution("fb", types, num_train_tasks=2, num_test_tasks=2)
+    dist = TaskDistribution("fb", types, num_train_tasks=2, num_test_tasks=2, test_is_train=True)
+    assert [t.type for t in dist.test_tasks] == ["forward", "backward"]
+    assert [t.split for t in dist.test_tasks] == ["test", "test"]
+
+
+def test_bad_distribution_arguments():
+    with pytest.raises(ValueError, match="num_train_tasks"):
+        make_dist(num_train_tasks=-2)
+    with pytest.raises(ValueError, match="seed"):
+        make_dist(seed=-1)
+    with pytest.raises(ValueError, match="unique"):
+        TaskDistribution("x", [angle_task("dir"), angle_task("dir")], num_train_tasks=1, num_test_tasks=1)
+    with pytest.raises(ValueError, match="split 'val'"):
+        make_dist().tasks("val")
