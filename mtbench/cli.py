@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mtbench.registry import list_envs
+from mtbench.registry import env_info, list_envs
 from mtbench.task_env import REWARD_MODES
 
 
@@ -23,10 +23,12 @@ def _list(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from mtbench.rollout import format_rows, oracle_random_rows
 
+    ids = [env_info(env_id).id for env_id in args.env] if args.env else [info.id for info in list_envs()]
+    if args.tasks < 1:
+        raise ValueError(f"--tasks must be at least 1, got {args.tasks}")
+    modes = args.reward_mode or list(REWARD_MODES)
     print("Registered task distributions:\n")
     _list(argparse.Namespace(family=None))
-    ids = args.env or [info.id for info in list_envs()]
-    modes = args.reward_mode or list(REWARD_MODES)
     print(f"\nScripted oracle versus uniform random actions, mean return of one episode on each of the "
           f"first {args.tasks} tasks of each type and split:\n")
     rows = [row for env_id in ids for mode in modes for row in oracle_random_rows(env_id, mode, args.tasks, args.seed)]

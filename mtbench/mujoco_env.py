@@ -34,7 +34,8 @@ from mtbench.task import TaskDistribution  # noqa: E402
 from mtbench.task_env import TaskEnv  # noqa: E402
 
 _DIVERGENCE_WARNINGS = slice(int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC) + 1)
-assert _DIVERGENCE_WARNINGS.stop - _DIVERGENCE_WARNINGS.start == 3
+_NO_DIVERGENCE = [0, 0, 0]
+assert _DIVERGENCE_WARNINGS.stop - _DIVERGENCE_WARNINGS.start == len(_NO_DIVERGENCE)
 
 
 def asset_path(name: str) -> str:
@@ -72,7 +73,9 @@ class MujocoEnv(TaskEnv):
             raise ValueError(f"camera {camera!r} is not in the model; cameras: {names + [-1]}")
         self._camera, self._width, self._height, self._shadows = camera, int(width), int(height), bool(shadows)
         self._renderer: mujoco.Renderer | None = None
-        self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
+        # Live views into MjData, made once: each `data.qpos` access builds a new numpy view.
+        self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._divergence_counts = self.data.warning.number[_DIVERGENCE_WARNINGS]
         super().__init__(task_distribution, reward_mode, render_mode)
 
     @property
@@ -92,11 +95,12 @@ class MujocoEnv(TaskEnv):
 
     def _simulate(self, action: np.ndarray) -> bool:
         """Apply ``action`` as controls for ``frame_skip`` steps; True if the physics diverged."""
-        data = self.data
-        before = sum(self._warnings[_DIVERGENCE_WARNINGS].tolist())
-        data.ctrl[:] = action
-        mujoco.mj_step(self.model, data, nstep=self.frame_skip)
-        return sum(self._warnings[_DIVERGENCE_WARNINGS].tolist()) != before
+        self._ctrl[:] = action
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        if self._divergence_counts.tolist() == _NO_DIVERGENCE:
+            return False
+        self._divergence_counts[:] = 0  # so that the next divergence shows again
+        return True
 
     def _diverged(self):
         """The step result that ends an episode whose physics diverged (see the module docstring)."""

@@ -79,5 +79,9 @@ def register_all() -> None:
     for info in _ENVS:
         if info.id in gym.registry:
             continue
+        # Two of gym.make's default wrappers cost a tenth of a small env's step and add nothing
+        # here: the passive env checker re-checks on every step what the test suite's check_env
+        # proves for every id (gym.make(..., disable_env_checker=False) brings it back), and
+        # TaskEnv itself refuses a step before the first reset, as OrderEnforcing would.
         gym.register(id=info.id, entry_point=info.entry_point, max_episode_steps=info.max_episode_steps,
-                     kwargs=dict(info.kwargs))
+                     kwargs=dict(info.kwargs), disable_env_checker=True, order_enforce=False)

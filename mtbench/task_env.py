@@ -24,6 +24,7 @@ import numpy as np
 from mtbench.task import Task, TaskDistribution
 
 REWARD_MODES = ("original", "balanced")
+_FLOAT64 = np.dtype(np.float64)
 RESET_OPTIONS = ("task",)
 
 
@@ -59,12 +60,14 @@ class TaskEnv(gym.Env):
         if render_mode is not None and render_mode not in render_modes:
             raise ValueError(f"render_mode {render_mode!r} is not one of {render_modes + [None]}")
         self.render_mode = render_mode
-        low, high = self.action_space.low, self.action_space.high
+        if len(self.action_space.shape) != 1:
+            raise ValueError(f"mtbench action spaces are flat boxes, got shape {self.action_space.shape}")
         self._action_shape = self.action_space.shape
-        # A box with one bound for every dimension gets a scalar-bound fast path.
-        self._uniform_bounds = (float(low.min()), float(high.max())) if (
-            np.all(low == low.flat[0]) and np.all(high == high.flat[0])) else None
+        # The fast path of _check_action tests the tightest bounds over all dimensions; a box
+        # with per-dimension bounds still clips each dimension to its own on the slow path.
+        self._low, self._high = float(self.action_space.low.max()), float(self.action_space.high.min())
         self._task: Task | None = None
+        self._has_reset = False
         self.set_task(task_distribution.train_tasks[0] if task_distribution.train_tasks
                       else task_distribution.sample(1, seed=0)[0])
 
@@ -89,30 +92,40 @@ class TaskEnv(gym.Env):
             if "task" in options:
                 self.set_task(options["task"])
         obs = self._reset_state()
+        self._has_reset = True
         return obs, dict(self._task_info)
 
     def step(self, action):
+        if not self._has_reset:
+            raise gym.error.ResetNeeded("Cannot call env.step() before calling env.reset()")
         obs, reward, terminated, truncated, info = self._transition(self._check_action(action))
         info.update(self._task_info)
         return obs, reward, terminated, truncated, info
 
     def _check_action(self, action) -> np.ndarray:
-        """``action`` as a float64 array inside the action space; ValueError if malformed."""
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise ValueError(f"action must be numeric with shape {self._action_shape}, got {action!r}") from error
+        """``action`` as a float64 array inside the action space; ValueError if malformed.
+
+        The common case (a float64 array in range) costs a few hundred nanoseconds: one ``tolist``
+        and three builtins over Python floats. ``sum`` propagates NaN and infinity, and an infinite
+        entry also fails the range test, so only an action that needs clipping or is malformed
+        reaches numpy's slower checks.
+        """
+        if type(action) is np.ndarray and action.dtype is _FLOAT64:
+            a = action
+        else:
+            try:
+                a = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"action must be numeric with shape {self._action_shape}, got {action!r}") from error
         if a.shape != self._action_shape:
             raise ValueError(f"action has shape {a.shape}, expected {self._action_shape} "
                              f"(the env's action_space is {self.action_space})")
-        values = a.ravel().tolist()
-        if not math.isfinite(sum(values)) and not np.all(np.isfinite(a)):
+        values = a.tolist()
+        total = sum(values)
+        if total == total and min(values) >= self._low and max(values) <= self._high:
+            return a
+        if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains NaN or infinity: {action!r}")
-        if self._uniform_bounds is not None:
-            low, high = self._uniform_bounds
-            if min(values) >= low and max(values) <= high:
-                return a
-            return np.clip(a, low, high)
         return np.clip(a, self.action_space.low, self.action_space.high)
 
     # What a family supplies (see the module docstring).

@@ -127,6 +127,8 @@ def test_bad_input_gets_clear_errors(env_id, make_env):
         gym.make(env_id, types=("dir", "push"))
     env = make_env(env_id)
     base = env.unwrapped
+    with pytest.raises(gym.error.ResetNeeded, match="before calling env.reset"):
+        env.step(env.action_space.sample())
     env.reset(seed=0)
     shape = env.action_space.shape
     with pytest.raises(ValueError, match=rf"action has shape \(3,\), expected {re.escape(str(shape))}"):

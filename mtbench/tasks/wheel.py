@@ -154,8 +154,12 @@ class WheelEnv(MujocoEnv):
         return float(self.data.qvel[0]), float(self.data.qvel[1])
 
     def _observe(self) -> np.ndarray:
-        x, y, _, yaw, _, _ = self.data.qpos.tolist()
-        vx, vy, _, yaw_rate, left, right = self.data.qvel.tolist()
+        return self._observation(self._qpos.tolist(), self._qvel.tolist())
+
+    @staticmethod
+    def _observation(qpos: list[float], qvel: list[float]) -> np.ndarray:
+        x, y, _, yaw, _, _ = qpos
+        vx, vy, _, yaw_rate, left, right = qvel
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([x, y, c, s, vx, vy, yaw_rate, left, right, vx * c + vy * s])
 
@@ -192,16 +196,16 @@ class WheelEnv(MujocoEnv):
         return self._observe()
 
     def _transition(self, action: np.ndarray):
-        qpos = self.data.qpos
+        qpos = self._qpos
         x0, y0 = float(qpos[0]), float(qpos[1])
         if self._simulate(action):
             return self._diverged()
-        x1, y1 = float(qpos[0]), float(qpos[1])
-        reward, info = self._reward(x0, y0, x1, y1)
+        position = qpos.tolist()
+        reward, info = self._reward(x0, y0, position[0], position[1])
         left, right = action.tolist()
         ctrl = self.ctrl_cost_weight * (left * left + right * right)
         info["reward_ctrl"] = -ctrl
-        return self._observe(), reward - ctrl, False, False, info
+        return self._observation(position, self._qvel.tolist()), reward - ctrl, False, False, info
 
     def oracle(self):
         """The scripted controller for the current task (see :func:`mtbench.oracle_policy`)."""

@@ -1,0 +1,68 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+
+def test_diverging_physics_ends_the_episode_without_nan(make_env):
+    env = make_env("mtbench/WheelDirGoal-v0")
+    env.reset(seed=0)
+    env.unwrapped.data.qvel[:] = 1e30
+    obs, reward, terminated, truncated, info = env.step(np.zeros(2))
+    assert info["physics_diverged"] is True
+    assert truncated and not terminated and reward == 0.0
+    assert np.all(np.isfinite(obs))
+    env.reset(seed=0)  # usable again
+    obs, reward, *_ , info = env.step(np.ones(2))
+    assert "physics_diverged" not in info and np.isfinite(reward)
+
+
+def test_conventions_of_gymnasium_mujoco_envs(make_env):
+    base = make_env("mtbench/WheelDir-v0").unwrapped
+    assert base.frame_skip == 5 and base.dt == pytest.approx(0.05)
+    assert base.model.nu == 2 and base.data.qpos.shape == base.init_qpos.shape
+    base.set_state(base.init_qpos + 0.5, base.init_qvel)
+    assert base.data.qpos[0] == pytest.approx(0.5)
+    assert base.metadata["render_fps"] == 20
+
+
+def _render_or_skip(env):
+    try:
+        return env.render()
+    except Exception as error:  # no EGL on this machine: the rest of the suite still holds
+        pytest.skip(f"headless rendering unavailable here: {error}")
+
+
+def test_headless_rgb_rendering_shows_the_task():
+    env = gym.make("mtbench/WheelGoal-v0", render_mode="rgb_array", width=96, height=64)
+    try:
+        env.reset(seed=0)
+        frame = _render_or_skip(env)
+        assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8
+        assert frame.std() > 0
+        dist = env.unwrapped.task_distribution
+        env.reset(options={"task": dist.train_tasks[1]})
+        assert not np.array_equal(frame, env.render()), "moving the goal marker changes the frame"
+    finally:
+        env.close()
+
+
+def test_depth_rendering():
+    env = gym.make("mtbench/WheelDir-v0", render_mode="depth_array", width=32, height=32)
+    try:
+        env.reset(seed=0)
+        depth = _render_or_skip(env)
+        assert depth.shape == (32, 32) and np.all(np.isfinite(depth))
+    finally:
+        env.close()
+
+
+@pytest.mark.filterwarnings("ignore:.*render_mode.*not in the possible render_modes")
+def test_bad_render_arguments(make_env):
+    with pytest.raises(ValueError, match=r"render_mode 'ansi' is not one of \['rgb_array', 'depth_array', None\]"):
+        gym.make("mtbench/WheelDir-v0", render_mode="ansi")
+    with pytest.raises(ValueError, match=r"camera 'side' is not in the model; cameras: \['top', 'track', -1\]"):
+        gym.make("mtbench/WheelDir-v0", camera="side")
+    env = make_env("mtbench/WheelDir-v0")
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="render_mode"):
+        env.unwrapped.render()
