@@ -12,26 +12,21 @@ Divergence: MuJoCo resets the state itself when qpos, qvel or qacc turns NaN, in
 which one rises ends the episode (``truncated=True``, reward 0, ``info["physics_diverged"] =
 True``) with the finite, reset observation, so no NaN reaches a replay buffer.
 
-Rendering: ``render_mode="rgb_array"`` or ``"depth_array"``, headless through EGL. Unless
-``MUJOCO_GL`` is already set (or a display is present), importing this module sets it to ``egl``,
-which works on a CPU-only machine with Mesa's software renderer. Shadows are off by default
+Rendering: ``render_mode="rgb_array"`` or ``"depth_array"``, headless through EGL (``import
+mtbench`` sets ``MUJOCO_GL=egl`` unless it is set or a display is present), which works on a
+CPU-only machine with Mesa's software renderer. Shadows are off by default
 (``shadows=True`` turns them on; they cost more than the rest of a software-rendered frame).
 """
 
 from __future__ import annotations
 
-import os
+from importlib import resources
 
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+import mujoco
+import numpy as np
 
-from importlib import resources  # noqa: E402
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from mtbench.task import TaskDistribution  # noqa: E402
-from mtbench.task_env import TaskEnv  # noqa: E402
+from mtbench.task import TaskDistribution
+from mtbench.task_env import TaskEnv
 
 _DIVERGENCE_WARNINGS = slice(int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC) + 1)
 _NO_DIVERGENCE = [0, 0, 0]

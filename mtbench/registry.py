@@ -32,14 +32,16 @@ class EnvInfo:
     kwargs: dict[str, Any] = field(default_factory=dict)
     reward_modes: tuple[str, ...] = REWARD_MODES
     has_oracle: bool = True
+    vector_entry_point: str | None = None
 
 
-def _family(family: str, entry_point: str, ids: dict[str, tuple[str, ...]], obs_dim: int, act_dim: int,
-            steps: int, body: str, doing: dict[str, str], has_oracle: bool = True) -> list[EnvInfo]:
+def _family(family: str, entry_point: str, ids: dict[str, tuple[str, ...]], obs_dim: int | dict[str, int],
+            act_dim: int, steps: int, body: str, doing: dict[str, str], has_oracle: bool = True) -> list[EnvInfo]:
+    vector_entry_point = f"mtbench.vector:{family}"
     return [EnvInfo(id=f"{NAMESPACE}/{name}-v0", family=family, entry_point=entry_point, types=types,
-                    obs_dim=obs_dim, act_dim=act_dim, max_episode_steps=steps,
-                    description=f"{body}: {' or '.join(doing[t] for t in types)}", kwargs={"types": types},
-                    has_oracle=has_oracle)
+                    obs_dim=obs_dim[name] if isinstance(obs_dim, dict) else obs_dim, act_dim=act_dim,
+                    max_episode_steps=steps, description=f"{body}: {' or '.join(doing[t] for t in types)}",
+                    kwargs={"types": types}, has_oracle=has_oracle, vector_entry_point=vector_entry_point)
             for name, types in ids.items()]
 
 
@@ -52,6 +54,17 @@ _ENVS: tuple[EnvInfo, ...] = tuple(
               {"WheelDir": ("dir",), "WheelGoal": ("goal",), "WheelDirGoal": ("dir", "goal")},
               obs_dim=10, act_dim=2, steps=200, body="two-wheeled robot (MuJoCo)",
               doing={"dir": "drive along a direction", "goal": "drive to a goal and stop"})
+    + _family("ant", "mtbench.tasks.ant:AntEnv",
+              {"AntForwardBackward": ("forward", "backward"), "AntDir": ("dir",), "AntGoal": ("goal",),
+               "AntDirGoal": ("dir", "goal")},
+              obs_dim={"AntForwardBackward": 27, "AntDir": 27, "AntGoal": 113, "AntDirGoal": 113}, act_dim=8,
+              steps=200, body="MuJoCo Ant (PEARL)", has_oracle=False,
+              doing={"forward": "run forward", "backward": "run backward", "dir": "run along a direction",
+                     "goal": "walk to a goal"})
+    + _family("cheetah", "mtbench.tasks.cheetah:HalfCheetahEnv",
+              {"HalfCheetahVel": ("vel",), "HalfCheetahForwardBackward": ("forward", "backward")},
+              obs_dim=20, act_dim=6, steps=200, body="MuJoCo HalfCheetah (PEARL)", has_oracle=False,
+              doing={"vel": "run at a target velocity", "forward": "run forward", "backward": "run backward"})
 )
 _BY_ID = {info.id: info for info in _ENVS}
 
@@ -84,4 +97,5 @@ def register_all() -> None:
         # proves for every id (gym.make(..., disable_env_checker=False) brings it back), and
         # TaskEnv itself refuses a step before the first reset, as OrderEnforcing would.
         gym.register(id=info.id, entry_point=info.entry_point, max_episode_steps=info.max_episode_steps,
-                     kwargs=dict(info.kwargs), disable_env_checker=True, order_enforce=False)
+                     kwargs=dict(info.kwargs), disable_env_checker=True, order_enforce=False,
+                     vector_entry_point=info.vector_entry_point)

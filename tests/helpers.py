@@ -3,15 +3,35 @@
 import re
 
 
-def observation_table_size(doc: str) -> tuple[int, int]:
-    """(the N of the '## Observation (N)' heading, the number of indices its table rows list)."""
-    match = re.search(r"^## Observation \((\d+)\)\n(.*?)(?=^## )", doc, flags=re.M | re.S)
-    assert match, "the docstring has no '## Observation (N)' section"
-    declared, body = int(match.group(1)), match.group(2)
-    indices = []
-    for line in body.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if cells and re.fullmatch(r"\d+(, \d+)*", cells[0]):
-            indices += [int(i) for i in cells[0].split(",")]
-    assert indices == list(range(len(indices))), f"observation table indices are not 0..n-1: {indices}"
-    return declared, len(indices)
+def _indices(cell: str) -> list[int] | None:
+    """The indices a table cell lists: '3', '0, 1' or '29-112'; None for a non-index cell."""
+    out = []
+    for part in cell.split(","):
+        part = part.strip()
+        if re.fullmatch(r"\d+", part):
+            out.append(int(part))
+        elif re.fullmatch(r"\d+-\d+", part):
+            lo, hi = map(int, part.split("-"))
+            out += list(range(lo, hi + 1))
+        else:
+            return None
+    return out
+
+
+def observation_tables(doc: str) -> dict[int, int]:
+    """For each '## Observation (N)' section of a docstring: N -> the number of indices its table lists."""
+    sections = re.findall(r"^## Observation \((\d+)\)[^\n]*\n(.*?)(?=^## )", doc, flags=re.M | re.S)
+    assert sections, "the docstring has no '## Observation (N)' section"
+    tables = {}
+    for declared, body in sections:
+        indices = []
+        for line in body.splitlines():
+            if not line.strip().startswith("|"):
+                continue
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            found = _indices(cells[0])
+            if found is not None:
+                indices += found
+        assert indices == list(range(len(indices))), f"observation table indices are not 0..n-1: {indices}"
+        tables[int(declared)] = len(indices)
+    return tables

@@ -32,8 +32,8 @@ def test_bad_arguments_get_a_clear_error(capsys):
     assert main(["demo", "--env", "mtbench/Nope-v0"]) == 2
     err = capsys.readouterr().err
     assert "unknown mtbench id 'mtbench/Nope-v0'" in err and "mtbench/WheelDirGoal-v0" in err
-    assert main(["list", "--family", "ant"]) == 2
-    assert "family 'ant' is not one of" in capsys.readouterr().err
+    assert main(["list", "--family", "humanoid"]) == 2
+    assert "family 'humanoid' is not one of" in capsys.readouterr().err
 
 
 def test_the_console_script_is_installed():

@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env
 
 import mtbench
 from tests.conftest import ALL_IDS
-from tests.helpers import observation_table_size
+from tests.helpers import observation_tables
 
 
 def rollout(env, seed, steps, action_seed=0, task=None):
@@ -28,6 +28,7 @@ def rollout(env, seed, steps, action_seed=0, task=None):
         observations.append(obs)
         rewards.append(reward)
         infos.append(info)
+        info["terminated"] = terminated
         if terminated or truncated:
             break
     return np.array(observations), np.array(rewards), infos
@@ -61,8 +62,9 @@ def test_metadata_matches_the_env_and_its_docstring(env_id, make_env):
     assert env.observation_space.shape == (info.obs_dim,)
     assert env.action_space.shape == (info.act_dim,)
     module = importlib.import_module(type(base).__module__)
-    declared, listed = observation_table_size(module.__doc__)
-    assert declared == listed == info.obs_dim
+    tables = observation_tables(module.__doc__)
+    assert tables.get(info.obs_dim) == info.obs_dim, f"no observation table of {info.obs_dim} rows: {tables}"
+    assert all(declared == listed for declared, listed in tables.items()), tables
     assert module.MAX_EPISODE_STEPS == info.max_episode_steps
     for task_type in info.types:
         assert f"| {task_type} |" in module.__doc__, f"no row for {task_type!r} in the task-type table"
@@ -86,11 +88,13 @@ def test_rewards_are_finite_and_sum_of_terms_and_infos_carry_the_task(env_id, re
     dist = env.unwrapped.task_distribution
     for task in dist.train_tasks[:2] + dist.test_tasks[:2]:
         observations, rewards, infos = rollout(env, seed=1, steps=10_000, task=task)
-        assert len(rewards) == mtbench.env_info(env_id).max_episode_steps  # only TimeLimit ends it
+        # Only TimeLimit ends an episode, unless the env terminated it (an Ant that flipped over).
+        assert len(rewards) == mtbench.env_info(env_id).max_episode_steps or infos[-1]["terminated"]
         assert np.all(np.isfinite(observations)) and np.all(np.isfinite(rewards))
         assert observations.std(axis=0).max() > 0, "the observation never changes"
         for reward, info in zip(rewards, infos[1:]):
             terms = {k: v for k, v in info.items() if k.startswith("reward_")}
+            info.pop("terminated")
             assert terms, "no reward_<term> entries in info"
             assert math.isclose(sum(terms.values()), reward, rel_tol=1e-9, abs_tol=1e-9)
         for info in infos:
@@ -123,7 +127,7 @@ def test_bad_input_gets_clear_errors(env_id, make_env):
         gym.make(env_id, reward_mode="fair")
     with pytest.raises(TypeError, match=r"unknown option\(s\) \['goal_radius_typo'\]; valid options: .*reward_mode"):
         gym.make(env_id, goal_radius_typo=1.0)
-    with pytest.raises(ValueError, match=r"must be a non-empty subset of \('dir', 'goal'\)"):
+    with pytest.raises(ValueError, match=r"task types \['dir', 'push'\] must be"):
         gym.make(env_id, types=("dir", "push"))
     env = make_env(env_id)
     base = env.unwrapped
@@ -172,8 +176,8 @@ def test_unknown_ids_are_named():
         gym.make("mtbench/WheelDirGoal-v9")
     with pytest.raises(ValueError, match=r"unknown mtbench id 'mtbench/Nope-v0'; registered ids: .*WheelDirGoal-v0"):
         mtbench.env_info("mtbench/Nope-v0")
-    with pytest.raises(ValueError, match=r"family 'ant' is not one of \['point', 'wheel'\]"):
-        mtbench.list_envs("ant")
+    with pytest.raises(ValueError, match=r"family 'humanoid' is not one of \['ant', 'cheetah', 'point', 'wheel'\]"):
+        mtbench.list_envs("humanoid")
 
 
 def test_make_without_prior_import_and_without_torch():

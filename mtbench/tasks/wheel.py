@@ -82,6 +82,7 @@ is still what the balanced goal reward asks for.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -89,7 +90,7 @@ from gymnasium import spaces
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task
 from mtbench.task_env import family_options
-from mtbench.tasks.planar import planar_reward, wrap_angle
+from mtbench.tasks.planar import PlanarBatch, planar_reward, wrap_angle
 
 TYPES = ("dir", "goal")
 OBS_DIM = 10
@@ -210,6 +211,25 @@ class WheelEnv(MujocoEnv):
     def oracle(self):
         """The scripted controller for the current task (see :func:`mtbench.oracle_policy`)."""
         return WheelOracle(self)
+
+    # The vector env's path: the same step for a batch of envs, as arrays.
+    @classmethod
+    def batch_tasks(cls, envs: Sequence[WheelEnv]) -> dict:
+        first = envs[0]
+        return {"planar": PlanarBatch([env.task for env in envs], first.reward_mode, dt=first.dt,
+                                      goal_tolerance=first.goal_tolerance, goal_bonus=first.goal_bonus),
+                "ctrl_weight": np.array([env.ctrl_cost_weight for env in envs])}
+
+    @classmethod
+    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
+        reward, info = tasks["planar"].reward(qpos0[:, :2], qpos[:, :2])
+        ctrl = tasks["ctrl_weight"] * (actions[:, 0] * actions[:, 0] + actions[:, 1] * actions[:, 1])
+        info["reward_ctrl"], info["_reward_ctrl"] = -ctrl, np.ones(len(envs), bool)
+        yaw = qpos[:, 3]
+        c, s = np.cos(yaw), np.sin(yaw)
+        vx, vy = qvel[:, 0], qvel[:, 1]
+        obs = np.stack((qpos[:, 0], qpos[:, 1], c, s, vx, vy, qvel[:, 3], qvel[:, 4], qvel[:, 5], vx * c + vy * s), axis=1)
+        return obs, reward - ctrl, np.zeros(len(envs), bool), info
 
 
 class WheelOracle:

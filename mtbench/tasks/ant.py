@@ -1,0 +1,260 @@
+"""Ant: PEARL's Ant-Dir, Ant-Forward-Backward and Ant-Goal, and their mix, Ant-Dir-Goal.
+
+The MuJoCo Ant (``mtbench/assets/ant.xml``, gym's ant model: a 0.25 m torso sphere on a free
+joint, four two-segment legs, 8 hip/ankle motors with gear 150, RK4 at timestep 0.01) with PEARL's
+tasks (oyster ``rlkit/envs/ant.py``, ``ant_dir.py``, ``ant_goal.py``, ``configs/ant-*.json``).
+Ant-Dir-Goal is the Modular PEARL paper's mixed-type distribution (``modular_meta_rl.txt``,
+section 4): half 'dir' tasks, half 'goal' tasks.
+
+Ids: ``mtbench/AntForwardBackward-v0`` (forward, backward), ``mtbench/AntDir-v0`` (dir),
+``mtbench/AntGoal-v0`` (goal), ``mtbench/AntDirGoal-v0`` (dir, goal).
+
+## Task types
+
+| type | parameter and range | original reward | balanced reward | success |
+| --- | --- | --- | --- | --- |
+| forward | none (θ = 0) | v·(cos θ, sin θ) − 0.5‖a‖² − 0.5e-3·C + 1.0 | same | none |
+| backward | none (θ = π) | same as forward | same | none |
+| dir | ``direction`` θ ~ U[0, 2π) | same as forward | same | none |
+| goal | ``goal`` uniform on the disk of radius 3.0 | −‖xy − g‖₁ − 0.1‖a‖² − 0.5e-3·C | (d₀ − d₁)/dt − 0.5‖a‖² − 0.5e-3·C + 1.0 while d₁ > 0.5; 1.0 − 0.5‖a‖² − 0.5e-3·C + 1.0 once d₁ ≤ 0.5 | d₁ ≤ 0.5 |
+
+v is the torso's xy displacement over the step divided by dt = 0.05 (PEARL's convention); d₀, d₁
+are the Euclidean distances from the torso to the goal before and after the step; C =
+Σ clip(cfrc_ext, −1, 1)² over every body's external force/torque (the contact cost). Terms:
+``info["reward_progress"]`` (the velocity or progress term), ``info["reward_distance"]`` (original
+goal), ``info["reward_at_goal"]`` (balanced goal), ``info["reward_ctrl"]``,
+``info["reward_contact"]``, ``info["reward_survive"]``; they add up to the reward.
+
+The balanced goal reward puts 'goal' on the 'dir' scale, as the paper did: the velocity toward the
+goal in place of the negative distance, the same control cost, survive bonus and termination as
+'dir', and a stay-at-goal bonus of 1.0 per step (any positive bonus makes stopping optimal,
+because the progress term telescopes; 1.0 is the reward of a 1 m/s 'dir' gait). See
+:mod:`mtbench.tasks.planar`.
+
+Task counts (``num_train_tasks`` / ``num_test_tasks``): Ant-Forward-Backward 2 / 2, the test tasks
+being the train tasks, as in PEARL and the paper; Ant-Dir, Ant-Goal and Ant-Dir-Goal 150 / 30,
+PEARL's ant-goal split (its ant-dir config has 2 tasks), so Ant-Dir-Goal is an even mix of the
+other two.
+
+## Observation (27): forward, backward, dir
+
+PEARL's ant-dir observation, qpos without the torso's x, y, then qvel:
+
+| index | quantity |
+| --- | --- |
+| 0 | torso z |
+| 1-4 | torso orientation quaternion (w, x, y, z) |
+| 5-12 | joint angles: hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3, hip_4, ankle_4 |
+| 13-18 | torso linear and angular velocity |
+| 19-26 | joint velocities |
+
+## Observation (113): goal, and dir with goal
+
+PEARL's ant-goal observation, which a goal task needs for the torso's x, y:
+
+| index | quantity |
+| --- | --- |
+| 0, 1 | torso x, y |
+| 2-14 | torso z, orientation, joint angles (indices 0-12 above) |
+| 15-28 | qvel (indices 13-26 above) |
+| 29-112 | clip(cfrc_ext, −1, 1) of the 14 bodies, world body first, 6 values each |
+
+## Action (8)
+
+Torques for hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3 (the model's actuator
+order), each in [−1, 1]; out-of-range finite values are clipped (the control cost sees the clipped
+action); NaN, infinity or the wrong shape raise ValueError.
+
+## Episode
+
+Starts at the model's rest pose with qpos perturbed by U(−0.1, 0.1) and qvel by 0.1·N(0, 1)
+(``reset_noise_scale``), as PEARL. A 'dir', 'forward', 'backward' or balanced 'goal' episode
+terminates when the torso height leaves [0.2, 1.0] (or the state is not finite); an original
+'goal' episode never terminates, as PEARL's ant-goal. TimeLimit truncates at 200 steps. A step
+whose physics diverges ends it with ``info["physics_diverged"]``.
+
+## Provenance and deliberate deviations
+
+- Contact forces are real. Since MuJoCo 2.0, ``cfrc_ext`` stays zero unless
+  ``mj_rnePostConstraint`` runs; oyster never called it, so its contact cost and its ant-goal
+  contact observations were zero (its README says ant-goal is "not reproduced correctly").
+  mtbench calls ``mj_rnePostConstraint`` after every step, as gymnasium's MuJoCo envs do, so the
+  cost and the observation hold the forces of the step's last physics substep.
+- Velocity and goal distance use the torso position in qpos after the step; oyster read
+  ``get_body_com`` (body positions from the last substep's kinematics, one substep behind).
+- Tasks come from explicit seeds, never the global ``np.random``; Ant-Forward-Backward really has
+  θ ∈ {0, π} (oyster's ant-dir config forgot its ``forward_backward`` flag and sampled two random
+  directions).
+- The balanced 'goal' reward and Ant-Dir-Goal are the paper's, not PEARL's; Ant-Dir-Goal observes
+  the 113 values of ant-goal for both types, since a goal task needs the torso's xy.
+
+## Version history
+
+- v0: first release.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from mtbench.mujoco_env import MujocoEnv
+from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
+from mtbench.task_env import family_options
+from mtbench.tasks.planar import PlanarBatch, planar_reward
+
+TYPES = ("forward", "backward", "dir", "goal")
+ACT_DIM = 8
+OBS_DIM_DIR = 27
+OBS_DIM_GOAL = 113
+FRAME_SKIP = 5
+MAX_EPISODE_STEPS = 200
+GOAL_RADIUS = 3.0
+GOAL_TOLERANCE = 0.5
+GOAL_BONUS = 1.0
+CTRL_COST_WEIGHT = 0.5
+GOAL_CTRL_COST_WEIGHT = 0.1
+CONTACT_COST_WEIGHT = 0.5e-3
+SURVIVE_REWARD = 1.0
+HEALTHY_Z_RANGE = (0.2, 1.0)
+RESET_NOISE_SCALE = 0.1
+NUM_TRAIN_TASKS = 150
+NUM_TEST_TASKS = 30
+
+_TASK_TYPES = {"forward": fixed_task("forward"), "backward": fixed_task("backward"),
+               "dir": angle_task("dir"), "goal": disk_goal_task("goal", GOAL_RADIUS)}
+_NUM_BODIES = 14  # the ant model's bodies, world included: the contact observation and cost
+
+
+def task_distribution(types=("dir", "goal"), *, num_train_tasks=NUM_TRAIN_TASKS, num_test_tasks=NUM_TEST_TASKS,
+                      seed=0) -> TaskDistribution:
+    """The Ant family's distribution over ``types``: forward and backward, or a subset of dir, goal."""
+    types = tuple(types)
+    valid = (("forward", "backward"), ("dir",), ("goal",), ("dir", "goal"))
+    if types not in valid:
+        raise ValueError(f"Ant task types {list(types)} must be one of {[list(v) for v in valid]}")
+    fixed = types == ("forward", "backward")
+    return TaskDistribution("ant-" + "-".join(types), [_TASK_TYPES[t] for t in types],
+                            num_train_tasks=num_train_tasks, num_test_tasks=num_test_tasks, seed=seed,
+                            test_is_train=fixed)
+
+
+def _cost_terms(task_type: str, reward_mode: str) -> tuple[float, float, bool]:
+    """(control cost weight, survive reward, terminates when unhealthy) of a type and mode."""
+    if task_type == "goal" and reward_mode == "original":
+        return GOAL_CTRL_COST_WEIGHT, 0.0, False
+    return CTRL_COST_WEIGHT, SURVIVE_REWARD, True
+
+
+@family_options
+class AntEnv(MujocoEnv):
+    """The Ant family (module docstring: the spec). Options are keyword arguments of gym.make."""
+
+    def __init__(self, types=("dir", "goal"), *, reward_mode: str = "original", num_train_tasks: int | None = None,
+                 num_test_tasks: int | None = None, task_seed: int = 0,
+                 reset_noise_scale: float = RESET_NOISE_SCALE, render_mode: str | None = None,
+                 width: int = 480, height: int = 480, camera: str | int = "track"):
+        types = tuple(types)
+        fixed = types == ("forward", "backward")
+        if num_train_tasks is None:
+            num_train_tasks = 2 if fixed else NUM_TRAIN_TASKS
+        if num_test_tasks is None:
+            num_test_tasks = 2 if fixed else NUM_TEST_TASKS
+        dist = task_distribution(types, num_train_tasks=num_train_tasks, num_test_tasks=num_test_tasks, seed=task_seed)
+        self.observe_position = "goal" in types
+        self.reset_noise_scale = float(reset_noise_scale)
+        obs_dim = OBS_DIM_GOAL if self.observe_position else OBS_DIM_DIR
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
+        self._reward = None
+        super().__init__("ant.xml", FRAME_SKIP, task_distribution=dist, reward_mode=reward_mode,
+                         render_mode=render_mode, width=width, height=height, camera=camera)
+        assert self.model.nbody == _NUM_BODIES
+        self._cfrc = self.data.cfrc_ext
+
+    # Readouts.
+    def xy(self) -> tuple[float, float]:
+        """Torso position (m)."""
+        return float(self._qpos[0]), float(self._qpos[1])
+
+    def torso_height(self) -> float:
+        return float(self._qpos[2])
+
+    def contact_forces(self) -> np.ndarray:
+        """clip(cfrc_ext, −1, 1), shape (14, 6)."""
+        return np.clip(self._cfrc, -1.0, 1.0)
+
+    def _observe(self) -> np.ndarray:
+        return self._observation(self._qpos, self._qvel, np.clip(self._cfrc, -1.0, 1.0))
+
+    def _observation(self, qpos, qvel, contact) -> np.ndarray:
+        if self.observe_position:
+            return np.concatenate((qpos, qvel, contact.ravel()))
+        return np.concatenate((qpos[2:], qvel))
+
+    def _apply_task(self, task: Task) -> None:
+        self._reward = planar_reward(task, self.reward_mode, dt=self.dt, goal_tolerance=GOAL_TOLERANCE,
+                                     goal_bonus=GOAL_BONUS, goal_norm=1)
+        self._ctrl_weight, self._survive, self._terminates = _cost_terms(task.type, self.reward_mode)
+
+    def _reset_state(self) -> np.ndarray:
+        self._reset_physics()
+        noise = self.reset_noise_scale
+        qpos = self.init_qpos + self.np_random.uniform(-noise, noise, size=self.model.nq)
+        qvel = self.init_qvel + noise * self.np_random.standard_normal(self.model.nv)
+        self.set_state(qpos, qvel)
+        mujoco.mj_rnePostConstraint(self.model, self.data)
+        return self._observe()
+
+    def _simulate(self, action: np.ndarray) -> bool:
+        diverged = super()._simulate(action)
+        mujoco.mj_rnePostConstraint(self.model, self.data)
+        return diverged
+
+    def _transition(self, action: np.ndarray):
+        qpos = self._qpos
+        x0, y0 = float(qpos[0]), float(qpos[1])
+        if self._simulate(action):
+            return self._diverged()
+        contact = np.clip(self._cfrc, -1.0, 1.0)
+        x1, y1, z = qpos[:3].tolist()
+        reward, info = self._reward(x0, y0, x1, y1)
+        ctrl = self._ctrl_weight * float(np.square(action).sum())
+        contact_cost = CONTACT_COST_WEIGHT * float(np.square(contact).sum())
+        info["reward_ctrl"] = -ctrl
+        info["reward_contact"] = -contact_cost
+        info["reward_survive"] = self._survive
+        reward = reward - ctrl - contact_cost + self._survive
+        terminated = self._terminates and not (HEALTHY_Z_RANGE[0] <= z <= HEALTHY_Z_RANGE[1])
+        return self._observation(qpos, self._qvel, contact), reward, terminated, False, info
+
+    # The vector env's path: the same step for a batch of envs, as arrays.
+    @classmethod
+    def batch_tasks(cls, envs: Sequence[AntEnv]) -> dict:
+        first = envs[0]
+        terms = np.array([_cost_terms(env.task.type, first.reward_mode) for env in envs])
+        return {"planar": PlanarBatch([env.task for env in envs], first.reward_mode, dt=first.dt,
+                                      goal_tolerance=GOAL_TOLERANCE, goal_bonus=GOAL_BONUS, goal_norm=1),
+                "ctrl_weight": terms[:, 0], "survive": terms[:, 1], "terminates": terms[:, 2].astype(bool)}
+
+    @classmethod
+    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
+        contact = np.clip(np.stack([env._cfrc for env in envs]), -1.0, 1.0)  # (n, 14, 6)
+        reward, info = tasks["planar"].reward(qpos0[:, :2], qpos[:, :2])
+        ctrl = tasks["ctrl_weight"] * np.square(actions).sum(axis=1)
+        contact_cost = CONTACT_COST_WEIGHT * np.square(contact.reshape(len(envs), -1)).sum(axis=1)
+        everyone = np.ones(len(envs), bool)
+        info.update(reward_ctrl=-ctrl, _reward_ctrl=everyone, reward_contact=-contact_cost,
+                    _reward_contact=everyone, reward_survive=tasks["survive"], _reward_survive=everyone)
+        reward = reward - ctrl - contact_cost + tasks["survive"]
+        z = qpos[:, 2]
+        terminated = tasks["terminates"] & ~((HEALTHY_Z_RANGE[0] <= z) & (z <= HEALTHY_Z_RANGE[1]))
+        if envs[0].observe_position:
+            obs = np.concatenate((qpos, qvel, contact.reshape(len(envs), -1)), axis=1)
+        else:
+            obs = np.concatenate((qpos[:, 2:], qvel), axis=1)
+        return obs, reward, terminated, info

@@ -1,0 +1,140 @@
+"""The batched vector env gives exactly what N single envs give, plus the task API as arrays."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mtbench
+from mtbench.vector import TaskVectorEnv
+from tests.conftest import ALL_IDS
+
+NUM_ENVS = 5
+
+
+def single_rollout(env_id, tasks, seed, actions, reward_mode):
+    """What N single envs do with the same seeds (seed + i) and actions, autoresetting as SAME_STEP."""
+    envs = [gym.make(env_id, reward_mode=reward_mode) for _ in tasks]
+    obs = [env.reset(seed=seed + i, options={"task": t})[0] for i, (env, t) in enumerate(zip(envs, tasks))]
+    steps = []
+    for action in actions:
+        row = []
+        for i, env in enumerate(envs):
+            o, r, term, trunc, info = env.step(action[i])
+            final = None
+            if term or trunc:
+                final, (o, _) = o, env.reset()
+            row.append((o, r, term, trunc, info, final))
+        steps.append(row)
+    for env in envs:
+        env.close()
+    return np.array(obs), steps
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_vector_env_matches_single_envs_exactly(env_id):
+    reward_mode = "balanced"
+    vec = gym.make_vec(env_id, num_envs=NUM_ENVS, reward_mode=reward_mode, num_threads=2)
+    assert isinstance(vec, TaskVectorEnv)
+    dist = vec.task_distribution
+    tasks = list((dist.train_tasks + dist.test_tasks) * NUM_ENVS)[:NUM_ENVS]
+    steps = mtbench.env_info(env_id).max_episode_steps + 30  # crosses an episode boundary
+    actions = np.random.default_rng(1).uniform(-1.2, 1.2, (steps, *vec.action_space.shape))
+    expected_obs, expected = single_rollout(env_id, tasks, 11, actions, reward_mode)
+    obs, infos = vec.reset(seed=11, options={"tasks": tasks})
+    np.testing.assert_array_equal(obs, expected_obs)
+    assert list(infos["task_type"]) == [t.type for t in tasks]
+    assert list(infos["task_index"]) == [t.index for t in tasks]
+    ended = 0
+    for action, row in zip(actions, expected):
+        obs, rewards, terminated, truncated, infos = vec.step(action)
+        np.testing.assert_array_equal(obs, np.array([r[0] for r in row]))
+        np.testing.assert_array_equal(rewards, np.array([r[1] for r in row]))
+        np.testing.assert_array_equal(terminated, [r[2] for r in row])
+        np.testing.assert_array_equal(truncated, [r[3] for r in row])
+        for i, (_, _, _, _, info, final) in enumerate(row):
+            for key, value in info.items():
+                if key in ("task_type", "task_index") or key.startswith("reward_") or key == "success":
+                    assert infos["_" + key][i], (key, i)
+                    assert infos[key][i] == value, (key, i, infos[key][i], value)
+            for key in infos:
+                if not key.startswith("_") and key not in ("final_obs", "final_info") and infos["_" + key][i]:
+                    assert key in info, f"the vector env has {key!r} for sub-env {i}, the single env does not"
+            if final is not None:
+                ended += 1
+                assert infos["_final_obs"][i]
+                np.testing.assert_array_equal(infos["final_obs"][i], final)
+            else:
+                assert "_final_obs" not in infos or not infos["_final_obs"][i]
+    assert ended >= NUM_ENVS, "every sub-env should have finished an episode"
+    vec.close()
+
+
+def test_tasks_and_options(make_env):
+    vec = gym.make_vec("mtbench/WheelDirGoal-v0", num_envs=3)
+    dist = vec.task_distribution
+    tasks = [dist.test_tasks[2], dist.train_tasks[5], dist.test_tasks[0]]
+    vec.set_tasks(tasks)
+    assert vec.tasks == tuple(tasks)
+    _, infos = vec.reset(seed=0)
+    assert list(infos["task_index"]) == [2, 5, 0]
+    with pytest.raises(ValueError, match="one task per sub-env: 3, got 2"):
+        vec.set_tasks(tasks[:2])
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['task'\]; valid options: \['tasks', 'reset_mask'\]"):
+        vec.reset(options={"task": tasks[0]})
+    foreign = make_env("mtbench/PointDir-v0").unwrapped.task_distribution.train_tasks[0]
+    with pytest.raises(ValueError, match="comes from distribution"):
+        vec.reset(options={"tasks": [foreign] * 3})
+    with pytest.raises(ValueError, match="one seed per sub-env"):
+        vec.reset(seed=[1, 2])
+    vec.close()
+
+
+def test_bad_actions(make_env):
+    vec = gym.make_vec("mtbench/AntDir-v0", num_envs=2)
+    with pytest.raises(gym.error.ResetNeeded):
+        vec.step(np.zeros((2, 8)))
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions have shape \(8,\), expected \(2, 8\)"):
+        vec.step(np.zeros(8))
+    bad = np.zeros((2, 8))
+    bad[1, 3] = np.nan
+    with pytest.raises(ValueError, match=r"actions of sub-envs \[1\] contain NaN or infinity"):
+        vec.step(bad)
+    big = np.full((2, 8), 3.0)
+    a = vec.step(big)
+    vec.reset(seed=0)
+    b = vec.step(np.ones((2, 8)))
+    np.testing.assert_array_equal(a[0], b[0])
+    vec.close()
+
+
+def test_reset_mask_resets_only_the_masked_sub_envs():
+    vec = gym.make_vec("mtbench/HalfCheetahVel-v0", num_envs=3)
+    vec.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = vec.step(np.ones((3, 6)))
+    again, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(again[[0, 2]], obs[[0, 2]])
+    assert not np.array_equal(again[1], obs[1])
+    vec.close()
+
+
+def test_divergence_in_one_sub_env():
+    vec = gym.make_vec("mtbench/WheelDir-v0", num_envs=4)
+    vec.reset(seed=0)
+    vec.envs[2].data.qvel[:] = 1e30
+    obs, rewards, terminated, truncated, infos = vec.step(np.zeros((4, 2)))
+    assert list(truncated) == [False, False, True, False] and not terminated.any()
+    assert infos["_physics_diverged"][2] and infos["physics_diverged"][2] and rewards[2] == 0.0
+    assert not infos["_reward_progress"][2] and infos["_final_obs"][2]
+    assert np.all(np.isfinite(obs))
+    vec.close()
+
+
+def test_threads_and_sizes():
+    vec = TaskVectorEnv("mtbench.tasks.wheel:WheelEnv", 6, max_episode_steps=10, num_threads=2)
+    assert [len(c) for c in vec._chunks] == [3, 3]
+    assert vec.observation_space.shape == (6, 10) and vec.action_space.shape == (6, 2)
+    vec.close()
+    with pytest.raises(ValueError, match="num_envs must be a positive int"):
+        TaskVectorEnv("mtbench.tasks.wheel:WheelEnv", 0)
