@@ -60,6 +60,7 @@ class MujocoEnv(TaskEnv):
         self.frame_skip = int(frame_skip)
         if self.frame_skip < 1:
             raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
+        self._dt = self.model.opt.timestep * self.frame_skip  # `model.opt` builds a wrapper per access
         self.init_qpos = self.data.qpos.copy()
         self.init_qvel = self.data.qvel.copy()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
@@ -76,7 +77,7 @@ class MujocoEnv(TaskEnv):
     @property
     def dt(self) -> float:
         """Seconds of simulated time per env step."""
-        return self.model.opt.timestep * self.frame_skip
+        return self._dt
 
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Set the joint positions and velocities, and recompute derived quantities."""

@@ -44,6 +44,23 @@ def family_options(cls):
     return cls
 
 
+def sum_of_squares(values: list[float]) -> float:
+    """Σ v², summed left to right in Python floats.
+
+    Cheaper than numpy for an action's few entries; :func:`batch_sum_of_squares` gives the same
+    bits for a batch, so single and vector envs agree exactly.
+    """
+    total = 0.0
+    for v in values:
+        total += v * v
+    return total
+
+
+def batch_sum_of_squares(x: np.ndarray) -> np.ndarray:
+    """Row-wise Σ v² of a 2-D array, in the same left-to-right order as :func:`sum_of_squares`."""
+    return np.cumsum(x * x, axis=1)[:, -1]
+
+
 def check_reward_mode(reward_mode: str) -> str:
     if reward_mode not in REWARD_MODES:
         raise ValueError(f"reward_mode {reward_mode!r} is not one of {REWARD_MODES}")

@@ -104,8 +104,13 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
-from mtbench.task_env import family_options
+from mtbench.task_env import batch_sum_of_squares, family_options, sum_of_squares
 from mtbench.tasks.planar import PlanarBatch, planar_reward
+
+try:  # the clip ufunc itself: np.clip's Python-level argument handling costs three times as much
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - a numpy that moved it
+    _clip = np.clip
 
 TYPES = ("forward", "backward", "dir", "goal")
 ACT_DIM = 8
@@ -175,6 +180,10 @@ class AntEnv(MujocoEnv):
                          render_mode=render_mode, width=width, height=height, camera=camera)
         assert self.model.nbody == _NUM_BODIES
         self._cfrc = self.data.cfrc_ext
+        # The clipped contact forces, refilled in place every step; `_contact_flat` is a view of it.
+        self._contact = np.empty_like(self._cfrc)
+        self._contact_flat = self._contact.ravel()
+        self._qpos_head, self._qpos_tail = self._qpos[:3], self._qpos[2:]
 
     # Readouts.
     def xy(self) -> tuple[float, float]:
@@ -185,16 +194,21 @@ class AntEnv(MujocoEnv):
         return float(self._qpos[2])
 
     def contact_forces(self) -> np.ndarray:
-        """clip(cfrc_ext, −1, 1), shape (14, 6)."""
-        return np.clip(self._cfrc, -1.0, 1.0)
+        """clip(cfrc_ext, −1, 1) after the last step, shape (14, 6)."""
+        return self._contact.copy()
+
+    def _refresh_contact(self) -> None:
+        _clip(self._cfrc, -1.0, 1.0, out=self._contact)
 
     def _observe(self) -> np.ndarray:
-        return self._observation(self._qpos, self._qvel, np.clip(self._cfrc, -1.0, 1.0))
+        self._refresh_contact()
+        return self._observation()
 
-    def _observation(self, qpos, qvel, contact) -> np.ndarray:
+    def _observation(self) -> np.ndarray:
+        """The observation from qpos, qvel and the clipped contact forces (already refreshed)."""
         if self.observe_position:
-            return np.concatenate((qpos, qvel, contact.ravel()))
-        return np.concatenate((qpos[2:], qvel))
+            return np.concatenate((self._qpos, self._qvel, self._contact_flat))
+        return np.concatenate((self._qpos_tail, self._qvel))
 
     def _apply_task(self, task: Task) -> None:
         self._reward = planar_reward(task, self.reward_mode, dt=self.dt, goal_tolerance=GOAL_TOLERANCE,
@@ -220,17 +234,18 @@ class AntEnv(MujocoEnv):
         x0, y0 = float(qpos[0]), float(qpos[1])
         if self._simulate(action):
             return self._diverged()
-        contact = np.clip(self._cfrc, -1.0, 1.0)
-        x1, y1, z = qpos[:3].tolist()
+        contact = self._contact_flat
+        self._refresh_contact()
+        x1, y1, z = self._qpos_head.tolist()
         reward, info = self._reward(x0, y0, x1, y1)
-        ctrl = self._ctrl_weight * float(np.square(action).sum())
-        contact_cost = CONTACT_COST_WEIGHT * float(np.square(contact).sum())
+        ctrl = self._ctrl_weight * sum_of_squares(action.tolist())
+        contact_cost = CONTACT_COST_WEIGHT * float(contact.dot(contact))
         info["reward_ctrl"] = -ctrl
         info["reward_contact"] = -contact_cost
         info["reward_survive"] = self._survive
         reward = reward - ctrl - contact_cost + self._survive
         terminated = self._terminates and not (HEALTHY_Z_RANGE[0] <= z <= HEALTHY_Z_RANGE[1])
-        return self._observation(qpos, self._qvel, contact), reward, terminated, False, info
+        return self._observation(), reward, terminated, False, info
 
     # The vector env's path: the same step for a batch of envs, as arrays.
     @classmethod
@@ -243,10 +258,11 @@ class AntEnv(MujocoEnv):
 
     @classmethod
     def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
-        contact = np.clip(np.stack([env._cfrc for env in envs]), -1.0, 1.0)  # (n, 14, 6)
+        contact = np.clip(np.stack([env._cfrc for env in envs]).reshape(len(envs), -1), -1.0, 1.0)  # (n, 84)
         reward, info = tasks["planar"].reward(qpos0[:, :2], qpos[:, :2])
-        ctrl = tasks["ctrl_weight"] * np.square(actions).sum(axis=1)
-        contact_cost = CONTACT_COST_WEIGHT * np.square(contact.reshape(len(envs), -1)).sum(axis=1)
+        ctrl = tasks["ctrl_weight"] * batch_sum_of_squares(actions)
+        # A batched matmul of each row with itself: the same bits as one env's `contact.dot(contact)`.
+        contact_cost = CONTACT_COST_WEIGHT * np.matmul(contact[:, None, :], contact[:, :, None])[:, 0, 0]
         everyone = np.ones(len(envs), bool)
         info.update(reward_ctrl=-ctrl, _reward_ctrl=everyone, reward_contact=-contact_cost,
                     _reward_contact=everyone, reward_survive=tasks["survive"], _reward_survive=everyone)
@@ -254,7 +270,7 @@ class AntEnv(MujocoEnv):
         z = qpos[:, 2]
         terminated = tasks["terminates"] & ~((HEALTHY_Z_RANGE[0] <= z) & (z <= HEALTHY_Z_RANGE[1]))
         if envs[0].observe_position:
-            obs = np.concatenate((qpos, qvel, contact.reshape(len(envs), -1)), axis=1)
+            obs = np.concatenate((qpos, qvel, contact), axis=1)
         else:
             obs = np.concatenate((qpos[:, 2:], qvel), axis=1)
         return obs, reward, terminated, info

@@ -68,7 +68,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, TaskType, fixed_task
-from mtbench.task_env import family_options
+from mtbench.task_env import batch_sum_of_squares, family_options, sum_of_squares
 
 TYPES = ("vel", "forward", "backward")
 OBS_DIM = 20
@@ -148,7 +148,7 @@ class HalfCheetahEnv(MujocoEnv):
             return self._diverged()
         velocity = (float(self._qpos[0]) - x0) / self.dt
         progress = -abs(velocity - self._target) if self._sign is None else self._sign * velocity
-        ctrl = self.ctrl_cost_weight * float(np.square(action).sum())
+        ctrl = self.ctrl_cost_weight * sum_of_squares(action.tolist())
         info = {"reward_progress": progress, "reward_ctrl": -ctrl}
         return self._observe(), progress - ctrl, False, False, info
 
@@ -165,7 +165,7 @@ class HalfCheetahEnv(MujocoEnv):
     def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
         velocity = (qpos[:, 0] - qpos0[:, 0]) / tasks["dt"]
         progress = np.where(tasks["is_vel"], -np.abs(velocity - tasks["target"]), tasks["sign"] * velocity)
-        ctrl = tasks["ctrl_weight"] * np.square(actions).sum(axis=1)
+        ctrl = tasks["ctrl_weight"] * batch_sum_of_squares(actions)
         everyone = np.ones(len(envs), bool)
         info = {"reward_progress": progress, "_reward_progress": everyone, "reward_ctrl": -ctrl, "_reward_ctrl": everyone}
         torso = np.stack([env._torso for env in envs])
