@@ -33,6 +33,9 @@ def _demo(args: argparse.Namespace) -> int:
           f"first {args.tasks} tasks of each type and split:\n")
     rows = [row for env_id in ids for mode in modes for row in oracle_random_rows(env_id, mode, args.tasks, args.seed)]
     print(format_rows(rows))
+    without = sorted({info.family for info in list_envs() if info.id in ids and not info.has_oracle})
+    if without:
+        print(f"\nNo closed-form oracle exists for legged locomotion ({', '.join(without)}): random returns only.")
     return 0
 
 
