@@ -1,9 +1,18 @@
-"""The ``mtbench`` command: ``mtbench list`` and ``mtbench demo`` (train, eval and report come later)."""
+"""The ``mtbench`` command: list, demo, train, eval (report comes later).
+
+``mtbench train`` and ``mtbench eval`` find agents through the ``mtbench.agents`` entry-point
+group (``baselines`` registers ``pearl``), so this package never imports an agent's code until
+asked, and never imports torch itself. An agent entry point is an object with
+``train(env_id, preset, seed, out, overrides)``, ``resume(run_dir)`` and ``evaluate(run_dir)``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
+import json
 import sys
+from pathlib import Path
 
 from mtbench.registry import env_info, list_envs
 from mtbench.task_env import REWARD_MODES
@@ -39,6 +48,65 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+AGENT_GROUP = "mtbench.agents"
+
+
+def load_agent(name: str):
+    """The agent plugin registered as ``name`` in the ``mtbench.agents`` entry-point group."""
+    found = {ep.name: ep for ep in importlib.metadata.entry_points(group=AGENT_GROUP)}
+    if name not in found:
+        hint = "" if found else " (install the baselines extra: pip install -e '.[baselines]')"
+        raise ValueError(f"unknown agent {name!r}; registered agents: {sorted(found)}{hint}")
+    return found[name].load()
+
+
+def _overrides(pairs: list[str] | None) -> dict[str, str]:
+    out = {}
+    for pair in pairs or []:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--set takes FIELD=VALUE, got {pair!r}")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def _run_algo(run_dir: str) -> str:
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise ValueError(f"{run_dir} is not a run folder: it has no config.json")
+    try:
+        return json.loads(path.read_text())["algo"]
+    except (json.JSONDecodeError, KeyError) as error:
+        raise ValueError(f"{path} is corrupt or lacks 'algo': {error}") from None
+
+
+def _train(args: argparse.Namespace) -> int:
+    if args.resume:
+        if args.algo or args.env or args.out or args.set:
+            raise ValueError("--resume DIR takes no ALGO, --env, --out or --set: the run's config.json has them")
+        load_agent(_run_algo(args.resume)).resume(args.resume)
+        return 0
+    missing = [flag for flag, value in (("ALGO", args.algo), ("--env", args.env), ("--out", args.out)) if not value]
+    if missing:
+        raise ValueError(f"mtbench train needs {', '.join(missing)} (or --resume DIR)")
+    env_info(args.env)
+    out = load_agent(args.algo).train(args.env, args.preset, args.seed, args.out, _overrides(args.set))
+    print(f"run written to {out}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    records = load_agent(_run_algo(args.run_dir)).evaluate(args.run_dir)
+    rows = {}
+    for r in records:
+        rows.setdefault((r["split"], r["task_type"]), []).append(r["final_return"])
+    print("| split | type | tasks | mean final return |\n| --- | --- | --- | --- |")
+    for (split, task_type), finals in sorted(rows.items()):
+        print(f"| {split} | {task_type} | {len(finals)} | {sum(finals) / len(finals):.2f} |")
+    print(f"(per-task records: {Path(args.run_dir) / 'eval_final.jsonl'})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mtbench", description="Meta-RL task distributions with discrete task types.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -51,6 +119,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tasks", type=int, default=3, help="tasks per type and split (default 3)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(run=_demo)
+    p = sub.add_parser("train", help="train an agent into a run folder, or resume one")
+    p.add_argument("algo", nargs="?", help="the agent (e.g. pearl)")
+    p.add_argument("--env", help="an mtbench id")
+    p.add_argument("--preset", default="paper", help="paper, fast or smoke (default paper)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="the run folder to create")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeatable)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.set_defaults(run=_train)
+    p = sub.add_parser("eval", help="evaluate a run's last checkpoint with the meta-test protocol")
+    p.add_argument("run_dir", metavar="DIR", help="a run folder")
+    p.set_defaults(run=_eval)
     return parser
 
 
@@ -58,7 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except ValueError as error:
+    except (ValueError, FloatingPointError) as error:
+        print(f"mtbench: error: {error}", file=sys.stderr)
+        return 2
+    except RuntimeError as error:  # a run folder that cannot be used (baselines.runner.RunError)
         print(f"mtbench: error: {error}", file=sys.stderr)
         return 2
 

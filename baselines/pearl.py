@@ -1,0 +1,559 @@
+"""PEARL (Rakelly et al. 2019), faithful to the official code (github.com/katerakelly/oyster), fast on a CPU.
+
+Reads top to bottom: the config and its presets, the agent (context encoder q(z|c) and the
+latent-conditioned SAC networks), the losses as pure functions, the update, and the iteration
+(collect, train, evaluate) that :mod:`baselines.runner` drives.
+
+What is oyster's, unchanged: a context encoder (MLP 200-200-200) giving one Gaussian factor per
+(s, a, r) transition, the posterior their product, z ~ q(z|c) with KL to N(0, I) weighted by
+``kl_lambda`` (summed over the meta-batch's tasks), the encoder trained by the critic's Bellman
+loss plus that KL; SAC with a tanh-Gaussian policy, twin Q and V with a soft target, 300-300-300
+MLPs with rlkit's initialisation, Adam at 3e-4, reward scale 5, policy mean and log-std
+regularisation 1e-3; the update order of ``PEARLSoftActorCritic._take_step`` (Q and encoder step
+first, then min-Q of the fresh actions under the *updated* Q for the V target and the policy
+loss); per-task replay buffers for the RL batch and encoder buffers cleared per task before each
+collection, so the encoder's context is the task's most recent prior-z data; collection and the
+meta-test protocol of ``rl_algorithm.py`` (see :mod:`baselines.sampler`); per-env config
+overrides from ``configs/*.json``.
+
+Deliberate deviations (speed and correctness; none changes the algorithm's mathematics):
+- The meta-batch is batched: one encoder pass over all tasks' contexts, a vectorised product of
+  Gaussians and KL (oyster loops over tasks), twin Q as one stacked pass (``Ensemble``), and the
+  policy loss's pass through Q uses detached Q weights, so it computes input gradients only.
+  The KL and Bellman gradients are summed in one backward (oyster: two backwards into the same
+  ``.grad``, the same sum), and the V and policy losses, whose parameters are disjoint, share
+  one backward.
+- All collecting tasks step together in the batched vector env; the sampled tasks of an
+  iteration are collected in parallel rather than one after another. Each sub-env still follows
+  oyster's per-task protocol exactly.
+- Randomness comes from the run seed: numpy Generators for task and batch sampling, torch
+  Generators for z and policy noise; oyster used the global RNGs.
+- Train-task evaluation uses the first ``len(test_tasks)`` train tasks, the same every time
+  (oyster drew a fresh random subset, with replacement, at every evaluation), and evaluates them
+  with the same online protocol as test tasks. oyster's extra ``AverageTrainReturn`` (posterior
+  from replay-buffer context) is not computed.
+- ``precision="bf16"`` (not oyster's) autocasts network passes to bfloat16; losses, optimiser
+  state and master weights stay float32.
+- The recurrent encoder and sparse rewards of oyster are not implemented (``recurrent`` and
+  ``sparse_rewards`` do not exist here).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass, fields
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import mtbench
+from baselines import sampler
+from baselines.buffers import MultiTaskReplayBuffer
+from baselines.runner import AgentPlugin
+from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian, product_of_gaussians
+
+
+# ----------------------------------------------------------------------------------------- config
+@dataclass
+class PEARLConfig:
+    """Every PEARL setting, named as in oyster's ``configs/default.py``; the defaults are oyster's."""
+
+    latent_size: int = 5
+    """Dimension of the task latent z."""
+    net_size: int = 300
+    """Units per hidden layer of the policy, Q and V networks (3 hidden layers each)."""
+    encoder_size: int = 200
+    """Units per hidden layer of the context encoder (3 hidden layers; oyster hard-codes 200)."""
+    meta_batch: int = 16
+    """Tasks per gradient step (sampled with replacement from the train tasks)."""
+    num_iterations: int = 500
+    """Data collection / training iterations."""
+    num_initial_steps: int = 2000
+    """Transitions collected per train task with z from the prior before the first iteration."""
+    num_tasks_sample: int = 5
+    """Train tasks (drawn with replacement) whose data is collected each iteration."""
+    num_steps_prior: int = 400
+    """Transitions per sampled task with z from the prior (also fill the encoder buffer)."""
+    num_steps_posterior: int = 0
+    """Transitions per sampled task with z from the posterior that also fill the encoder buffer."""
+    num_extra_rl_steps_posterior: int = 400
+    """Transitions per sampled task with z from the posterior for the RL buffer only."""
+    num_train_steps_per_itr: int = 2000
+    """Gradient steps per iteration."""
+    num_evals: int = 2
+    """Independent adaptation runs per evaluated task."""
+    num_steps_per_eval: int = 600
+    """Transitions per adaptation run: num_steps_per_eval // max_path_length episodes."""
+    num_exp_traj_eval: int = 1
+    """Exploration episodes before the posterior is used at meta-test time."""
+    batch_size: int = 256
+    """Transitions per task in the RL batch."""
+    embedding_batch_size: int = 64
+    """Transitions per task in the encoder's context."""
+    embedding_mini_batch_size: int = 64
+    """Context transitions backpropagated through at once (must equal embedding_batch_size: no recurrent encoder)."""
+    max_path_length: int = 200
+    """Episode length (the env truncates there)."""
+    discount: float = 0.99
+    """RL discount."""
+    soft_target_tau: float = 0.005
+    """Polyak rate of the target V network."""
+    policy_lr: float = 3e-4
+    qf_lr: float = 3e-4
+    vf_lr: float = 3e-4
+    context_lr: float = 3e-4
+    reward_scale: float = 5.0
+    """Reward multiplier in the Bellman target (sets the weight of the entropy)."""
+    kl_lambda: float = 0.1
+    """Weight of KL(q(z|c) || N(0, I)) in the encoder loss."""
+    use_information_bottleneck: bool = True
+    """Probabilistic z (product of Gaussians); False gives a deterministic mean embedding."""
+    use_next_obs_in_context: bool = False
+    """Include s' in the encoder's transitions."""
+    policy_mean_reg_weight: float = 1e-3
+    policy_std_reg_weight: float = 1e-3
+    replay_buffer_size: int = 1_000_000
+    """Capacity of each task's replay buffer."""
+    update_post_train: int = 1
+    """Trajectories between posterior updates while collecting (oyster supports 1 here)."""
+    eval_deterministic: bool = True
+    """Evaluate with the policy's mean action."""
+    eval_every: int = 1
+    """Evaluate every this many iterations (and always after the last)."""
+    checkpoint_every: int = 1
+    """Checkpoint every this many iterations (and always after the last)."""
+    reward_mode: str = "original"
+    """The env's reward mode ('original' or 'balanced')."""
+    precision: str = "fp32"
+    """'fp32' (numerically PEARL) or 'bf16' (autocast network passes to bfloat16)."""
+    num_threads: int = 2
+    """torch threads for training (collection always uses one, so the physics threads get the cores)."""
+
+    def __post_init__(self):
+        check_config(self)
+
+
+PRECISIONS = ("fp32", "bf16")
+
+
+def check_config(cfg: PEARLConfig) -> None:
+    positive = ["latent_size", "net_size", "encoder_size", "meta_batch", "num_iterations", "num_tasks_sample",
+                "num_train_steps_per_itr", "num_evals", "num_steps_per_eval", "batch_size", "embedding_batch_size",
+                "embedding_mini_batch_size", "max_path_length", "replay_buffer_size", "update_post_train",
+                "eval_every", "checkpoint_every", "num_threads"]
+    for name in positive:
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+    for name in ["num_initial_steps", "num_steps_prior", "num_steps_posterior", "num_extra_rl_steps_posterior",
+                 "num_exp_traj_eval"]:
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{name} must be a non-negative int, got {value!r}")
+    if cfg.precision not in PRECISIONS:
+        raise ValueError(f"precision {cfg.precision!r} is not one of {PRECISIONS}")
+    if cfg.reward_mode not in mtbench.REWARD_MODES:
+        raise ValueError(f"reward_mode {cfg.reward_mode!r} is not one of {mtbench.REWARD_MODES}")
+    if cfg.embedding_mini_batch_size != cfg.embedding_batch_size:
+        raise ValueError("embedding_mini_batch_size must equal embedding_batch_size (no recurrent encoder), got "
+                         f"{cfg.embedding_mini_batch_size} and {cfg.embedding_batch_size}")
+    if cfg.update_post_train != 1:
+        raise ValueError(f"update_post_train must be 1 (oyster's value), got {cfg.update_post_train}")
+    if cfg.num_steps_per_eval < cfg.max_path_length:
+        raise ValueError(f"num_steps_per_eval ({cfg.num_steps_per_eval}) must hold at least one episode of "
+                         f"max_path_length ({cfg.max_path_length})")
+    if not 0.0 < cfg.soft_target_tau <= 1.0 or not 0.0 <= cfg.discount <= 1.0:
+        raise ValueError(f"soft_target_tau must be in (0, 1] and discount in [0, 1], got "
+                         f"{cfg.soft_target_tau} and {cfg.discount}")
+
+
+# Per-family overrides, as oyster's configs/*.json (the Wheel family uses ant-goal's, as the paper did).
+_ANT_DIR = dict(meta_batch=4, num_train_steps_per_itr=4000, num_extra_rl_steps_posterior=600, num_evals=4,
+                num_exp_traj_eval=2, embedding_batch_size=256, embedding_mini_batch_size=256)
+_ANT_GOAL = dict(meta_batch=10, num_train_steps_per_itr=4000, num_extra_rl_steps_posterior=600, num_evals=1,
+                 num_exp_traj_eval=2, embedding_batch_size=256, embedding_mini_batch_size=256, kl_lambda=1.0)
+_POINT = dict(num_initial_steps=200, num_steps_prior=200, num_extra_rl_steps_posterior=200,
+              num_train_steps_per_itr=1000, num_steps_per_eval=60, max_path_length=20, reward_scale=100.0)
+FAMILY_OVERRIDES: dict[str, dict] = {
+    "mtbench/AntForwardBackward-v0": _ANT_DIR,
+    "mtbench/AntDir-v0": _ANT_DIR,
+    "mtbench/AntGoal-v0": _ANT_GOAL,
+    "mtbench/AntDirGoal-v0": _ANT_GOAL,
+    "mtbench/HalfCheetahVel-v0": dict(num_extra_rl_steps_posterior=600, num_evals=1, num_exp_traj_eval=2,
+                                      embedding_batch_size=100, embedding_mini_batch_size=100),
+    "mtbench/HalfCheetahForwardBackward-v0": dict(meta_batch=4, num_steps_prior=1000, num_extra_rl_steps_posterior=1000,
+                                                  num_evals=4, num_exp_traj_eval=2, embedding_batch_size=256,
+                                                  embedding_mini_batch_size=256),
+    "mtbench/WheelDir-v0": _ANT_GOAL,
+    "mtbench/WheelGoal-v0": _ANT_GOAL,
+    "mtbench/WheelDirGoal-v0": _ANT_GOAL,
+    "mtbench/PointDir-v0": _POINT,
+    "mtbench/PointGoal-v0": _POINT,
+    "mtbench/PointDirGoal-v0": _POINT,
+}
+
+# Presets, applied after the family overrides. 'fast' is chosen so that a Wheel or Point run ends
+# within an hour on 2 CPU cores and still learns (evidence: baselines/README.md); 'smoke' runs in
+# seconds and is for tests only.
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    "fast": dict(num_iterations=60, num_initial_steps=400, num_train_steps_per_itr=500, meta_batch=8,
+                 batch_size=128, embedding_batch_size=64, embedding_mini_batch_size=64, net_size=128,
+                 num_evals=1, eval_every=2, num_threads=1),
+    "smoke": dict(num_iterations=2, num_initial_steps=40, num_tasks_sample=2, num_steps_prior=20,
+                  num_extra_rl_steps_posterior=20, num_train_steps_per_itr=3, meta_batch=2, batch_size=16,
+                  embedding_batch_size=8, embedding_mini_batch_size=8, num_evals=1, net_size=32, encoder_size=32,
+                  num_steps_per_eval=40, max_path_length=20),
+}
+
+
+def _parse(name: str, kind, text: str):
+    if kind is bool:
+        if text.lower() in ("true", "1", "yes"):
+            return True
+        if text.lower() in ("false", "0", "no"):
+            return False
+        raise ValueError(f"--set {name}={text}: expected true or false")
+    try:
+        if kind is int:
+            value = float(text)
+            if not value.is_integer():
+                raise ValueError
+            return int(value)
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"--set {name}={text}: expected {kind.__name__}") from None
+
+
+def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | None = None) -> PEARLConfig:
+    """The config of ``env_id`` under ``preset``, then ``overrides`` (field name -> text, from --set)."""
+    mtbench.env_info(env_id)  # a clear error for an unknown id
+    if preset not in PRESETS:
+        raise ValueError(f"preset {preset!r} is not one of {sorted(PRESETS)}")
+    values = {**FAMILY_OVERRIDES.get(env_id, {}), **PRESETS[preset]}
+    if preset == "smoke" or env_id.startswith("mtbench/Point"):
+        values["max_path_length"] = min(values.get("max_path_length", 200), mtbench.env_info(env_id).max_episode_steps)
+    kinds = {f.name: f.type for f in fields(PEARLConfig)}
+    for name, text in (overrides or {}).items():
+        if name not in kinds:
+            raise ValueError(f"unknown config field {name!r}; valid fields: {sorted(kinds)}")
+        kind = {"int": int, "float": float, "bool": bool, "str": str}[kinds[name]]
+        values[name] = _parse(name, kind, text)
+    return PEARLConfig(**values)
+
+
+# ------------------------------------------------------------------------------------------ agent
+class PEARLAgent(torch.nn.Module):
+    """q(z|c), the z-conditioned policy, twin Q, V and target V."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PEARLConfig, generator: torch.Generator):
+        super().__init__()
+        hidden = (cfg.net_size,) * 3
+        context_size = obs_dim + act_dim + 1 + (obs_dim if cfg.use_next_obs_in_context else 0)
+        self.encoder = ContextEncoder(context_size, (cfg.encoder_size,) * 3, cfg.latent_size, generator)
+        self.policy = TanhGaussianPolicy(obs_dim + cfg.latent_size, hidden, act_dim, generator)
+        self.qf = Ensemble(2, obs_dim + act_dim + cfg.latent_size, hidden, 1, generator)
+        self.vf = Ensemble(1, obs_dim + cfg.latent_size, hidden, 1, generator)
+        self.target_vf = Ensemble(1, obs_dim + cfg.latent_size, hidden, 1, generator)
+        self.target_vf.load_state_dict(self.vf.state_dict())
+        self.latent_size = cfg.latent_size
+        self.use_ib = cfg.use_information_bottleneck
+
+
+def infer(agent: PEARLAgent, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size).
+
+    With the information bottleneck, the product of the per-transition Gaussians; without it,
+    z is the mean of the factors' means (oyster averages the encoder outputs) and var is 0.
+    """
+    mu, var = agent.encoder(context)
+    if agent.use_ib:
+        return product_of_gaussians(mu, var)
+    return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
+
+
+def sample_z(mu: torch.Tensor, var: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """z = mu + sqrt(var)·eps (reparameterised, as ``Normal.rsample``)."""
+    return mu + var.sqrt() * torch.randn(mu.shape, generator=generator, dtype=mu.dtype)
+
+
+# ----------------------------------------------------------------------------------------- losses
+def bellman_loss(q_pred: torch.Tensor, rewards: torch.Tensor, terminals: torch.Tensor, target_v: torch.Tensor,
+                 reward_scale: float, discount: float) -> torch.Tensor:
+    """Σ over both Q heads of mean((Q - (r·scale + (1 - d)·γ·V'(s', z)))²): oyster's qf_loss."""
+    q_target = rewards * reward_scale + (1.0 - terminals) * discount * target_v
+    return ((q_pred - q_target) ** 2).mean(dim=(1, 2)).sum()
+
+
+def value_loss(v_pred: torch.Tensor, min_q_new: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:
+    """mean((V(s, z) - (min Q(s, ã, z) - log π(ã|s, z)))²), the target detached."""
+    return ((v_pred - (min_q_new - log_pi).detach()) ** 2).mean()
+
+
+def policy_loss(log_pi: torch.Tensor, min_q_new: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor,
+                mean_reg: float, std_reg: float) -> torch.Tensor:
+    """mean(log π - min Q) plus the mean and log-std regularisers."""
+    return (log_pi - min_q_new).mean() + mean_reg * mean.pow(2).mean() + std_reg * log_std.pow(2).mean()
+
+
+# ----------------------------------------------------------------------------------------- update
+@dataclass
+class Optimizers:
+    policy: torch.optim.Adam
+    qf: torch.optim.Adam
+    vf: torch.optim.Adam
+    context: torch.optim.Adam
+
+    @classmethod
+    def create(cls, agent: PEARLAgent, cfg: PEARLConfig) -> Optimizers:
+        return cls(torch.optim.Adam(agent.policy.parameters(), lr=cfg.policy_lr),
+                   torch.optim.Adam(agent.qf.parameters(), lr=cfg.qf_lr),
+                   torch.optim.Adam(agent.vf.parameters(), lr=cfg.vf_lr),
+                   torch.optim.Adam(agent.encoder.parameters(), lr=cfg.context_lr))
+
+    def state_dict(self) -> dict:
+        return {name: getattr(self, name).state_dict() for name in ("policy", "qf", "vf", "context")}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("policy", "qf", "vf", "context"):
+            getattr(self, name).load_state_dict(state[name])
+
+
+def _autocast(precision: str):
+    if precision == "bf16":
+        return torch.autocast("cpu", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str, torch.Tensor],
+           context: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """One PEARL gradient step (oyster's ``_take_step``) on a meta-batch: batch fields (T, B, dim)."""
+    tasks, b, _ = batch["obs"].shape
+    flat = {k: v.reshape(tasks * b, -1) for k, v in batch.items()}
+    with _autocast(cfg.precision):
+        mu, var = infer(agent, context)
+    mu, var = mu.float(), var.float()
+    z = sample_z(mu, var, generator) if agent.use_ib else mu
+    z_rows = z.repeat_interleave(b, dim=0)
+    z_fixed = z_rows.detach()
+    with _autocast(cfg.precision):
+        new_actions, mean, log_std, log_pi, _ = agent.policy(torch.cat([flat["obs"], z_fixed], dim=1), generator=generator)
+        q_pred = agent.qf(torch.cat([flat["obs"], flat["actions"], z_rows], dim=1))
+        v_pred = agent.vf(torch.cat([flat["obs"], z_fixed], dim=1))[0]
+        with torch.no_grad():
+            target_v = agent.target_vf(torch.cat([flat["next_obs"], z_rows], dim=1))[0]
+
+    # Q and encoder: Bellman loss (+ KL for the encoder), then step.
+    kl = kl_to_unit_gaussian(mu, var) if agent.use_ib else torch.zeros(())
+    qf_loss = bellman_loss(q_pred.float(), flat["rewards"], flat["terminals"], target_v.float(),
+                           cfg.reward_scale, cfg.discount)
+    opt.context.zero_grad(set_to_none=True)
+    opt.qf.zero_grad(set_to_none=True)
+    (cfg.kl_lambda * kl + qf_loss).backward()
+    opt.qf.step()
+    opt.context.step()
+
+    # V and policy, against min Q of the fresh actions under the updated Q (input gradients only).
+    with _autocast(cfg.precision):
+        q_new = agent.qf(torch.cat([flat["obs"], new_actions, z_fixed], dim=1), params=agent.qf.frozen_params())
+    min_q_new = q_new.float().min(dim=0).values
+    log_pi, mean, log_std = log_pi.float(), mean.float(), log_std.float()
+    vf_loss = value_loss(v_pred.float(), min_q_new, log_pi)
+    pi_loss = policy_loss(log_pi, min_q_new, mean, log_std, cfg.policy_mean_reg_weight, cfg.policy_std_reg_weight)
+    opt.vf.zero_grad(set_to_none=True)
+    opt.policy.zero_grad(set_to_none=True)
+    (vf_loss + pi_loss).backward()
+    opt.vf.step()
+    opt.policy.step()
+    with torch.no_grad():
+        for target, source in zip(agent.target_vf.parameters(), agent.vf.parameters()):
+            target.lerp_(source, cfg.soft_target_tau)
+    return {"loss_qf": qf_loss.detach(), "loss_vf": vf_loss.detach(), "loss_policy": pi_loss.detach(),
+            "loss_kl": kl.detach(), "latent_z_mean_abs": mu.detach().abs().mean(),
+            "latent_z_var": var.detach().mean()}
+
+
+# -------------------------------------------------------------------------------------- algorithm
+class PEARL:
+    """PEARL on one mtbench id: the object :mod:`baselines.runner` drives, one iteration at a time."""
+
+    name = "pearl"
+
+    def __init__(self, env_id: str, cfg: PEARLConfig, seed: int):
+        self.env_id, self.cfg, self.seed = env_id, cfg, seed
+        env_kwargs = {"reward_mode": cfg.reward_mode}
+        probe = gym.make(env_id, **env_kwargs)
+        self.dist = probe.unwrapped.task_distribution
+        self.obs_dim = probe.observation_space.shape[0]
+        self.act_dim = probe.action_space.shape[0]
+        probe.close()
+        self.train_tasks, self.test_tasks = self.dist.train_tasks, self.dist.test_tasks
+        self.eval_train_tasks = self.train_tasks[:len(self.test_tasks)]
+        make_vec = dict(max_episode_steps=cfg.max_path_length, **env_kwargs)
+        self.collect_vec = gym.make_vec(env_id, num_envs=cfg.num_tasks_sample, **make_vec)
+        self.wide_vec = gym.make_vec(env_id, num_envs=max(cfg.num_tasks_sample, 16), **make_vec)
+
+        self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+        self.torch_gen = torch.Generator().manual_seed(int(np.random.SeedSequence(seed, spawn_key=(8,)).generate_state(1)[0]))
+        init_gen = torch.Generator().manual_seed(seed)
+        self.agent = PEARLAgent(self.obs_dim, self.act_dim, cfg, init_gen)
+        self.opt = Optimizers.create(self.agent, cfg)
+        n = len(self.train_tasks)
+        self.replay = MultiTaskReplayBuffer(n, self.obs_dim, self.act_dim, cfg.replay_buffer_size)
+        self.enc_replay = MultiTaskReplayBuffer(n, self.obs_dim, self.act_dim, cfg.replay_buffer_size)
+        self.env_steps = 0
+        self.grad_steps = 0
+
+    # The sampler's agent interface.
+    def prior_codes(self, n: int) -> torch.Tensor:
+        mu, var = torch.zeros(n, self.cfg.latent_size), torch.ones(n, self.cfg.latent_size)
+        return sample_z(mu, var, self.torch_gen) if self.cfg.use_information_bottleneck else mu
+
+    @torch.no_grad()
+    def posterior_codes(self, contexts: list[np.ndarray]) -> torch.Tensor:
+        out = []
+        for context in contexts:
+            mu, var = infer(self.agent, torch.as_tensor(context, dtype=torch.float32)[None])
+            out.append(sample_z(mu, var, self.torch_gen)[0] if self.cfg.use_information_bottleneck else mu[0])
+        return torch.stack(out)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, codes: torch.Tensor, deterministic: bool) -> np.ndarray:
+        x = torch.cat([torch.as_tensor(obs, dtype=torch.float32), codes], dim=1)
+        return self.agent.policy(x, deterministic=deterministic, generator=self.torch_gen)[0].numpy().astype(np.float64)
+
+    # Collection.
+    def _vec_seed(self) -> int:
+        return int(self.rng.integers(2**31))
+
+    def _context_for(self, task_index: int) -> np.ndarray:
+        batch = self.enc_replay.sample([task_index], self.cfg.embedding_batch_size, self.rng)
+        parts = [batch["obs"][0], batch["actions"][0], batch["rewards"][0]]
+        if self.cfg.use_next_obs_in_context:
+            parts.append(batch["next_obs"][0])
+        return np.concatenate(parts, axis=1)
+
+    def _collect(self, vec, indices: list[int], num_steps: int, posterior: bool, add_to_enc: bool) -> None:
+        if num_steps <= 0:
+            return
+        tasks = [self.train_tasks[i] for i in indices]
+        per_task = sampler.collect(vec, self, tasks, num_steps, self._vec_seed(), posterior=posterior,
+                                   context_for=lambda i: self._context_for(indices[i]))
+        for index, trajs in zip(indices, per_task):
+            for t in trajs:
+                self.replay[index].add(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["terminals"])
+                if add_to_enc:
+                    self.enc_replay[index].add(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["terminals"])
+                self.env_steps += len(t["obs"])
+
+    def initial_collection(self) -> None:
+        """num_initial_steps per train task with z from the prior, into both buffers (oyster's iteration 0)."""
+        width = self.wide_vec.num_envs
+        indices = list(range(len(self.train_tasks)))
+        for start in range(0, len(indices), width):
+            self._collect(self.wide_vec, indices[start:start + width], self.cfg.num_initial_steps, False, True)
+
+    def collect_iteration(self) -> None:
+        cfg = self.cfg
+        indices = [int(i) for i in self.rng.integers(0, len(self.train_tasks), cfg.num_tasks_sample)]
+        # A task drawn twice is collected twice, one after the other, as oyster's loop would.
+        rounds: list[list[int]] = []
+        for index in indices:
+            for r in rounds:
+                if index not in r:
+                    r.append(index)
+                    break
+            else:
+                rounds.append([index])
+        for batch in rounds:
+            for index in batch:
+                self.enc_replay[index].clear()
+            self._collect(self.collect_vec, batch, cfg.num_steps_prior, False, True)
+            self._collect(self.collect_vec, batch, cfg.num_steps_posterior, True, True)
+            self._collect(self.collect_vec, batch, cfg.num_extra_rl_steps_posterior, True, False)
+
+    # Training.
+    def train_steps(self, n: int) -> dict[str, float]:
+        cfg = self.cfg
+        sums: dict[str, torch.Tensor] = {}
+        for _ in range(n):
+            indices = [int(i) for i in self.rng.integers(0, len(self.train_tasks), cfg.meta_batch)]
+            batch = {k: torch.from_numpy(v) for k, v in self.replay.sample(indices, cfg.batch_size, self.rng).items()}
+            ctx = self.enc_replay.sample(indices, cfg.embedding_batch_size, self.rng)
+            parts = [ctx["obs"], ctx["actions"], ctx["rewards"]] + ([ctx["next_obs"]] if cfg.use_next_obs_in_context else [])
+            context = torch.from_numpy(np.concatenate(parts, axis=2))
+            stats = update(self.agent, self.opt, cfg, batch, context, self.torch_gen)
+            for key, value in stats.items():
+                sums[key] = sums.get(key, 0.0) + value
+            self.grad_steps += 1
+        means = {key: float(value) / n for key, value in sums.items()}
+        bad = [key for key, value in means.items() if not math.isfinite(value)]
+        if bad:
+            raise FloatingPointError(f"non-finite {bad} at gradient step {self.grad_steps}: {means}")
+        return means
+
+    def iteration(self, it: int) -> dict[str, float]:
+        """Collect (the initial pool first, at iteration 0) and train; returns timings and mean losses."""
+        t0 = time.perf_counter()
+        torch.set_num_threads(1)
+        if it == 0:
+            self.initial_collection()
+        self.collect_iteration()
+        t1 = time.perf_counter()
+        torch.set_num_threads(self.cfg.num_threads)
+        losses = self.train_steps(self.cfg.num_train_steps_per_itr)
+        t2 = time.perf_counter()
+        return {"time_collect_s": t1 - t0, "time_train_s": t2 - t1, **losses}
+
+    # Evaluation.
+    def evaluate(self) -> list[dict]:
+        """The meta-test protocol on every test task and as many train tasks: one record per task."""
+        cfg = self.cfg
+        torch.set_num_threads(1)
+        episodes = cfg.num_steps_per_eval // cfg.max_path_length
+        records = []
+        for split, tasks in (("train", self.eval_train_tasks), ("test", self.test_tasks)):
+            runs: list[list[list[float]]] = [[] for _ in tasks]
+            width = self.wide_vec.num_envs
+            for _ in range(cfg.num_evals):
+                for start in range(0, len(tasks), width):
+                    chunk = list(tasks[start:start + width])
+                    returns = sampler.evaluate(self.wide_vec, self, chunk, episodes, cfg.num_exp_traj_eval,
+                                               self._vec_seed(), deterministic=cfg.eval_deterministic,
+                                               use_next_obs=cfg.use_next_obs_in_context)
+                    for j, r in enumerate(returns):
+                        runs[start + j].append(r)
+            for task, task_runs in zip(tasks, runs):
+                curve = np.mean(np.array(task_runs), axis=0)
+                records.append({"split": split, "task_index": task.index, "task_type": task.type,
+                                "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1])})
+        torch.set_num_threads(cfg.num_threads)
+        return records
+
+    # Checkpoints.
+    def state_dict(self) -> dict:
+        return {"agent": self.agent.state_dict(), "optimizers": self.opt.state_dict(),
+                "replay": self.replay.state_dict(), "enc_replay": self.enc_replay.state_dict(),
+                "rng": self.rng.bit_generator.state, "torch_gen": self.torch_gen.get_state(),
+                "env_steps": self.env_steps, "grad_steps": self.grad_steps}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.opt.load_state_dict(state["optimizers"])
+        self.replay.load_state_dict(state["replay"])
+        self.enc_replay.load_state_dict(state["enc_replay"])
+        self.rng.bit_generator.state = state["rng"]
+        self.torch_gen.set_state(state["torch_gen"])
+        self.env_steps, self.grad_steps = int(state["env_steps"]), int(state["grad_steps"])
+
+    def close(self) -> None:
+        self.collect_vec.close()
+        self.wide_vec.close()
+
+
+STAT_NAMES = ("loss_qf", "loss_vf", "loss_policy", "loss_kl", "latent_z_mean_abs", "latent_z_var")
+plugin = AgentPlugin("pearl", PEARL, make_config, PEARLConfig, STAT_NAMES)
+

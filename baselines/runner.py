@@ -1,0 +1,357 @@
+"""The training loop around an algorithm: run folder, progress.csv, eval.jsonl, checkpoints, resume.
+
+A run folder holds (DESIGN.md "Runs"): ``config.json`` (algo, env, seed, preset, every config
+field, package versions, the git commit), ``progress.csv`` (one row per iteration),
+``eval.jsonl`` (one line per evaluated task), ``references.json`` (the oracle and random returns
+of the test tasks that the normalised score uses) and ``checkpoints/last.pt``.
+
+Checkpoints are written after an iteration's rows, atomically (a temporary file, fsync, then
+``os.replace``), and hold the algorithm's whole state: networks, optimisers, replay buffers, RNG
+states and counters, as tensors and plain values (``torch.load(weights_only=True)`` reads them).
+``resume`` loads the last checkpoint, drops any rows written after it (an iteration that was
+interrupted between its rows and its checkpoint) and carries on, so a run killed at any point
+ends with the same ``progress.csv`` as one that never stopped (wall-time columns aside).
+
+An algorithm is a class with ``name``, ``__init__(env_id, cfg, seed)``, ``iteration(it) ->
+dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate() -> list[dict]``,
+``state_dict()``, ``load_state_dict()``, ``close()``, ``env_steps``, ``grad_steps``,
+``dist`` (the task distribution) and ``test_tasks``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.metadata
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import mtbench
+from mtbench.rollout import episode_return, random_policy
+
+CHECKPOINT = "checkpoints/last.pt"
+FIXED_COLUMNS = ["iteration", "env_steps", "grad_steps", "time_total_s", "time_collect_s", "time_train_s",
+                 "time_eval_s", "return_train", "return_test"]
+PACKAGES = ["mtbench", "numpy", "gymnasium", "mujoco", "torch"]
+
+
+class RunError(RuntimeError):
+    """A run folder that cannot be used, with the reason."""
+
+
+# -------------------------------------------------------------------------------------- files
+def _atomic_write_bytes(path: Path, write: Callable[[object], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _to_saveable(obj):
+    """numpy arrays to tensors, recursively, so weights_only loading accepts the checkpoint."""
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, dict):
+        return {k: _to_saveable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_to_saveable(v) for v in obj)
+    return obj
+
+
+def save_checkpoint(run_dir: Path, state: dict) -> None:
+    _atomic_write_bytes(run_dir / CHECKPOINT, lambda f: torch.save(_to_saveable(state), f))
+
+
+def load_checkpoint(run_dir: Path) -> dict | None:
+    path = run_dir / CHECKPOINT
+    if not path.exists():
+        return None
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as error:  # a truncated or foreign file: say so, do not guess
+        raise RunError(f"checkpoint {path} is corrupt or unreadable ({type(error).__name__}: {error}); "
+                       f"delete it to restart the run from scratch") from error
+    if not isinstance(state, dict) or "iteration" not in state or "algorithm" not in state:
+        raise RunError(f"checkpoint {path} is not an mtbench checkpoint (keys: {sorted(state)[:8]})")
+    return state
+
+
+def _git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _versions() -> dict[str, str | None]:
+    out = {"python": sys.version.split()[0]}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+# ------------------------------------------------------------------------------------ references
+def reference_returns(env_id: str, reward_mode: str, tasks, max_path_length: int) -> dict | None:
+    """Mean oracle and random returns over ``tasks`` (None for a family without an oracle)."""
+    info = mtbench.env_info(env_id)
+    if not info.has_oracle:
+        return None
+    env = gym.make(env_id, reward_mode=reward_mode, max_episode_steps=max_path_length)
+    try:
+        oracle = mtbench.oracle_policy(env)
+        per_task = []
+        for i, task in enumerate(tasks):
+            r_oracle = episode_return(env, oracle, task, seed=i)[0]
+            r_random = episode_return(env, random_policy(env, 1000 + i), task, seed=i)[0]
+            per_task.append({"task_index": task.index, "task_type": task.type, "oracle": r_oracle, "random": r_random})
+    finally:
+        env.close()
+    return {"tasks": per_task, "oracle": float(np.mean([t["oracle"] for t in per_task])),
+            "random": float(np.mean([t["random"] for t in per_task]))}
+
+
+def normalized(mean_return: float, refs: dict) -> float:
+    """(R - R_random) / (R_oracle - R_random)."""
+    return (mean_return - refs["random"]) / (refs["oracle"] - refs["random"])
+
+
+# ------------------------------------------------------------------------------------------ run
+class Run:
+    """One run folder being written."""
+
+    def __init__(self, run_dir: Path, columns: list[str]):
+        self.dir = run_dir
+        self.columns = columns
+
+    def truncate_to(self, iteration: int) -> None:
+        """Drop progress rows and eval lines of iterations after ``iteration`` (-1: all).
+
+        A last line cut short by a kill is dropped; a malformed line before the last is
+        corruption, reported rather than skipped.
+        """
+        progress, evals = self.dir / "progress.csv", self.dir / "eval.jsonl"
+        keep_rows, keep_lines = [], []
+        if iteration >= 0 and progress.exists():
+            with open(progress, newline="") as f:
+                reader = csv.DictReader(f)
+                if reader.fieldnames != self.columns:
+                    raise RunError(f"{progress} has columns {reader.fieldnames}, expected {self.columns}")
+                all_rows = list(reader)
+            for n, row in enumerate(all_rows):
+                try:
+                    it = int(row["iteration"])
+                except (TypeError, ValueError):
+                    if n == len(all_rows) - 1:
+                        break
+                    raise RunError(f"{progress} row {n + 2} is malformed: {row}") from None
+                if it <= iteration:
+                    keep_rows.append(row)
+        if iteration >= 0 and evals.exists():
+            lines = evals.read_text().splitlines()
+            for n, line in enumerate(lines):
+                try:
+                    record = json.loads(line)
+                except json.JSONDecodeError:
+                    if n == len(lines) - 1:
+                        break
+                    raise RunError(f"{evals} line {n + 1} is not JSON: {line[:80]!r}") from None
+                if record["iteration"] <= iteration:
+                    keep_lines.append(line)
+        self._write_progress(keep_rows)
+        _atomic_write_bytes(evals, lambda f: f.write("".join(line + "\n" for line in keep_lines).encode()))
+
+    def _write_progress(self, rows: list[dict]) -> None:
+        def write(f):
+            import io
+            text = io.StringIO()
+            writer = csv.DictWriter(text, fieldnames=self.columns)
+            writer.writeheader()
+            writer.writerows(rows)
+            f.write(text.getvalue().encode())
+        _atomic_write_bytes(self.dir / "progress.csv", write)
+
+    def append(self, row: dict, records: list[dict]) -> None:
+        with open(self.dir / "eval.jsonl", "a") as f:
+            for record in records:
+                f.write(json.dumps(record, sort_keys=True) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        with open(self.dir / "progress.csv", "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=self.columns).writerow({c: row.get(c, "") for c in self.columns})
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def _columns(types: tuple[str, ...], has_refs: bool, stat_names: list[str]) -> list[str]:
+    cols = list(FIXED_COLUMNS)
+    cols += [f"return_train_{t}" for t in types] + [f"return_test_{t}" for t in types]
+    if has_refs:
+        cols.append("normalized_test")
+    return cols + stat_names
+
+
+def _summary(records: list[dict], types: tuple[str, ...], refs: dict | None) -> dict[str, float]:
+    row: dict[str, float] = {}
+    for split in ("train", "test"):
+        finals = [r["final_return"] for r in records if r["split"] == split]
+        row[f"return_{split}"] = float(np.mean(finals)) if finals else math.nan
+        for t in types:
+            typed = [r["final_return"] for r in records if r["split"] == split and r["task_type"] == t]
+            row[f"return_{split}_{t}"] = float(np.mean(typed)) if typed else math.nan
+    if refs is not None:
+        row["normalized_test"] = normalized(row["return_test"], refs)
+    return row
+
+
+def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str | Path, resume: bool = False,
+          stat_names: list[str], progress_bar: bool = True) -> Path:
+    """Train ``algorithm_cls`` into run folder ``out`` (new), or continue it (``resume``)."""
+    run_dir = Path(out)
+    if not resume:
+        if (run_dir / "config.json").exists():
+            raise RunError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        config = {"algo": algorithm_cls.name, "env": env_id, "seed": seed, "preset": preset,
+                  "config": dataclasses.asdict(cfg), "versions": _versions(), "git_commit": _git_commit()}
+        (run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    torch.manual_seed(seed)
+    algo = algorithm_cls(env_id, cfg, seed)
+    try:
+        refs_path = run_dir / "references.json"
+        if refs_path.exists():
+            refs = json.loads(refs_path.read_text())
+        else:
+            refs = reference_returns(env_id, cfg.reward_mode, algo.test_tasks, cfg.max_path_length)
+            if refs is not None:
+                refs_path.write_text(json.dumps(refs, indent=2) + "\n")
+        run = Run(run_dir, _columns(algo.dist.types, refs is not None, stat_names))
+        start, elapsed = 0, 0.0
+        state = load_checkpoint(run_dir) if resume else None
+        if state is not None:
+            if state["algorithm"] != algorithm_cls.name:
+                raise RunError(f"checkpoint of {state['algorithm']!r}, not {algorithm_cls.name!r}")
+            algo.load_state_dict(state["state"])
+            start, elapsed = int(state["iteration"]) + 1, float(state["time_total_s"])
+        run.truncate_to(start - 1)
+        _loop(algo, cfg, run, start, elapsed, refs, progress_bar)
+    finally:
+        algo.close()
+    return run_dir
+
+
+def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, progress_bar: bool) -> None:
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None
+    iterations = range(start, cfg.num_iterations)
+    bar = tqdm(iterations, initial=start, total=cfg.num_iterations, desc=algo.name, disable=None if progress_bar else True) \
+        if tqdm is not None else iterations
+    for it in bar:
+        t0 = time.perf_counter()
+        stats = algo.iteration(it)
+        last = it == cfg.num_iterations - 1
+        records, t_eval = [], 0.0
+        if (it + 1) % cfg.eval_every == 0 or last:
+            t1 = time.perf_counter()
+            records = [{"iteration": it, **r} for r in algo.evaluate()]
+            t_eval = time.perf_counter() - t1
+        elapsed += time.perf_counter() - t0
+        row = {"iteration": it, "env_steps": algo.env_steps, "grad_steps": algo.grad_steps,
+               "time_total_s": round(elapsed, 3), "time_eval_s": round(t_eval, 3), **stats}
+        if records:
+            row.update(_summary(records, algo.dist.types, refs))
+        for key in ("time_collect_s", "time_train_s"):
+            row[key] = round(row[key], 3)
+        run.append(row, records)
+        if (it + 1) % cfg.checkpoint_every == 0 or last:
+            save_checkpoint(run.dir, {"algorithm": algo.name, "iteration": it, "time_total_s": elapsed,
+                                      "state": algo.state_dict()})
+        if records and tqdm is not None and hasattr(bar, "set_postfix"):
+            bar.set_postfix(test=f"{row['return_test']:.1f}", train=f"{row['return_train']:.1f}")
+
+
+def read_config(run_dir: str | Path) -> dict:
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise RunError(f"{run_dir} is not a run folder: no config.json")
+    try:
+        config = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise RunError(f"{path} is corrupt: {error}") from error
+    missing = [k for k in ("algo", "env", "seed", "preset", "config") if k not in config]
+    if missing:
+        raise RunError(f"{path} lacks {missing}")
+    return config
+
+
+def evaluate_run(algorithm_cls, cfg, run_dir: str | Path) -> list[dict]:
+    """Load a run's last checkpoint and evaluate it once; the records are also written to eval_final.jsonl."""
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    state = load_checkpoint(run_dir)
+    if state is None:
+        raise RunError(f"{run_dir} has no checkpoint to evaluate yet")
+    algo = algorithm_cls(config["env"], cfg, config["seed"])
+    try:
+        algo.load_state_dict(state["state"])
+        records = [{"iteration": int(state["iteration"]), **r} for r in algo.evaluate()]
+    finally:
+        algo.close()
+    with open(run_dir / "eval_final.jsonl", "w") as f:
+        for record in records:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+    return records
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentPlugin:
+    """What ``mtbench train``/``eval`` find through the ``mtbench.agents`` entry-point group."""
+
+    name: str
+    algorithm: type
+    make_config: Callable
+    config_class: type
+    stat_names: tuple[str, ...]
+
+    def train(self, env_id: str, preset: str, seed: int, out: str | Path, overrides: dict[str, str]) -> Path:
+        cfg = self.make_config(env_id, preset, overrides)
+        return train(self.algorithm, cfg, env_id=env_id, seed=seed, preset=preset, out=out,
+                     stat_names=list(self.stat_names))
+
+    def _config_of(self, run_dir) -> tuple[dict, object]:
+        config = read_config(run_dir)
+        if config["algo"] != self.name:
+            raise RunError(f"{run_dir} is a {config['algo']!r} run, not {self.name!r}")
+        known = {f.name for f in dataclasses.fields(self.config_class)}
+        unknown = sorted(set(config["config"]) - known)
+        if unknown:
+            raise RunError(f"{run_dir}/config.json has fields this version does not know: {unknown}")
+        return config, self.config_class(**config["config"])
+
+    def resume(self, run_dir: str | Path) -> Path:
+        config, cfg = self._config_of(run_dir)
+        return train(self.algorithm, cfg, env_id=config["env"], seed=config["seed"], preset=config["preset"],
+                     out=run_dir, resume=True, stat_names=list(self.stat_names))
+
+    def evaluate(self, run_dir: str | Path) -> list[dict]:
+        _, cfg = self._config_of(run_dir)
+        return evaluate_run(self.algorithm, cfg, run_dir)

@@ -1,0 +1,133 @@
+"""Rollouts of a context-conditioned agent in mtbench's vector env: all tasks step together.
+
+Both phases follow oyster's sampler (``rlkit/samplers/in_place.py``, ``util.rollout``) and its
+callers in ``rl_algorithm.py``, with one task per sub-env instead of one task at a time:
+
+- :func:`collect` (``collect_data``): each sub-env starts from the prior and collects whole
+  trajectories until it has ``num_steps`` transitions. After every trajectory its task code is
+  resampled: from the prior, or, with ``posterior=True`` (``update_post_train`` = 1), from the
+  posterior given a context the caller draws from that task's encoder buffer.
+- :func:`evaluate` (``collect_paths``): each sub-env starts from the prior and runs
+  ``num_episodes`` trajectories, accumulating its own online context; once
+  ``num_exp_traj_eval`` trajectories are in, the code is drawn from the posterior given that
+  context after every trajectory.
+
+The agent is anything with ``prior_codes(n)``, ``posterior_codes(contexts)`` and
+``act(obs, codes, deterministic)``; a code is one row of a float tensor (PEARL's z, or Modular
+PEARL's z with its graph). Sub-envs that have finished their quota keep stepping (the vector env
+steps all of them) and their data is dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mtbench.task import Task
+
+
+@dataclass
+class Trajectory:
+    obs: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    next_obs: list = field(default_factory=list)
+    terminals: list = field(default_factory=list)
+
+    def add(self, o, a, r, o2, d) -> None:
+        self.obs.append(o)
+        self.actions.append(a)
+        self.rewards.append(r)
+        self.next_obs.append(o2)
+        self.terminals.append(d)
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"obs": np.array(self.obs, np.float32), "actions": np.array(self.actions, np.float32),
+                "rewards": np.array(self.rewards, np.float32).reshape(-1, 1),
+                "next_obs": np.array(self.next_obs, np.float32),
+                "terminals": np.array(self.terminals, np.float32).reshape(-1, 1)}
+
+    @property
+    def ret(self) -> float:
+        return float(np.sum(self.rewards, dtype=np.float64))
+
+
+def context_of(traj_arrays: Sequence[dict[str, np.ndarray]], use_next_obs: bool) -> np.ndarray:
+    """The encoder input (obs, action, reward[, next_obs]) of some trajectories, (n, context_size)."""
+    parts = [np.concatenate([t["obs"], t["actions"], t["rewards"]] + ([t["next_obs"]] if use_next_obs else []), axis=1)
+             for t in traj_arrays]
+    return np.concatenate(parts, axis=0)
+
+
+def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, trajectories_done: Callable,
+         on_trajectory_end: Callable) -> list[list[Trajectory]]:
+    """Step all sub-envs until ``trajectories_done(i, trajs)`` holds for each; returns the trajectories."""
+    n = len(tasks)
+    if n > vec.num_envs:
+        raise ValueError(f"{n} tasks for a vector env of {vec.num_envs} sub-envs")
+    padded = list(tasks) + [tasks[0]] * (vec.num_envs - n)  # idle sub-envs run a copy of the first task
+    obs, _ = vec.reset(seed=seed, options={"tasks": padded})
+    codes = agent.prior_codes(vec.num_envs)
+    finished = [[] for _ in range(n)]
+    current = [Trajectory() for _ in range(n)]
+    active = [True] * n
+    while any(active):
+        actions = agent.act(obs, codes, deterministic)
+        next_obs, rewards, terminated, truncated, infos = vec.step(actions)
+        for i in range(n):
+            if not active[i]:
+                continue
+            done = terminated[i] or truncated[i]
+            o2 = infos["final_obs"][i] if done else next_obs[i]
+            current[i].add(obs[i], actions[i], rewards[i], o2, float(terminated[i]))
+            if done:
+                finished[i].append(current[i])
+                current[i] = Trajectory()
+                if trajectories_done(i, finished[i]):
+                    active[i] = False
+                else:
+                    codes[i] = on_trajectory_end(i, finished[i])
+        obs = next_obs
+    return finished
+
+
+def collect(vec, agent, tasks: Sequence[Task], num_steps: int, seed: int, *, posterior: bool = False,
+            context_for: Callable[[int], np.ndarray] | None = None) -> list[list[dict[str, np.ndarray]]]:
+    """Whole trajectories per task until each has ``num_steps`` transitions (see module docstring).
+
+    ``context_for(i)`` gives the context of task i's posterior (needed when ``posterior``).
+    """
+    if posterior and context_for is None:
+        raise ValueError("posterior collection needs context_for")
+
+    def done(i, trajs):
+        return sum(len(t) for t in trajs) >= num_steps
+
+    def next_code(i, trajs):
+        if posterior:
+            return agent.posterior_codes([context_for(i)])[0]
+        return agent.prior_codes(1)[0]
+
+    finished = _run(vec, agent, tasks, seed, False, done, next_code)
+    return [[t.arrays() for t in trajs] for trajs in finished]
+
+
+def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_eval: int, seed: int, *,
+             deterministic: bool = True, use_next_obs: bool = False) -> list[list[float]]:
+    """The returns of ``num_episodes`` adaptation episodes per task (see module docstring)."""
+
+    def done(i, trajs):
+        return len(trajs) >= num_episodes
+
+    def next_code(i, trajs):
+        if len(trajs) >= num_exp_traj_eval:
+            return agent.posterior_codes([context_of([t.arrays() for t in trajs], use_next_obs)])[0]
+        return agent.prior_codes(1)[0]
+
+    finished = _run(vec, agent, tasks, seed, deterministic, done, next_code)
+    return [[t.ret for t in trajs] for trajs in finished]

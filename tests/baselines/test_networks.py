@@ -1,0 +1,70 @@
+import math
+
+import pytest
+import torch
+
+from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian, product_of_gaussians
+
+
+def test_ensemble_members_are_independent_mlps():
+    g = torch.Generator().manual_seed(0)
+    net = Ensemble(2, 5, (7, 7), 1, g)
+    x = torch.randn(4, 5)
+    out = net(x)
+    assert out.shape == (2, 4, 1)
+    for k in range(2):  # member k is the plain MLP of its own weights
+        h = x
+        for i, (w, b) in enumerate(zip(net.weights, net.biases)):
+            h = h @ w[k] + b[k]
+            if i < 2:
+                h = torch.relu(h)
+        torch.testing.assert_close(out[k], h)
+    assert not torch.equal(out[0], out[1])
+
+
+def test_rlkit_initialisation():
+    net = Ensemble(1, 10, (300,), 3, torch.Generator().manual_seed(0))
+    w0, b0 = net.weights[0][0], net.biases[0][0, 0]
+    assert w0.abs().max() <= 1 / math.sqrt(300) + 1e-7  # rlkit's fanin_init reads size(0) = outputs
+    assert torch.all(b0 == 0.1)
+    assert net.weights[1].abs().max() <= 3e-3 and net.biases[1].abs().max() <= 3e-3
+
+
+def test_frozen_params_give_input_gradients_only():
+    net = Ensemble(2, 3, (4,), 1, torch.Generator().manual_seed(0))
+    x = torch.randn(5, 3, requires_grad=True)
+    net(x, params=net.frozen_params()).sum().backward()
+    assert x.grad is not None and all(p.grad is None for p in net.parameters())
+
+
+def test_policy_log_prob_matches_torch_distributions():
+    g = torch.Generator().manual_seed(0)
+    policy = TanhGaussianPolicy(4, (16, 16), 2, g)
+    x = torch.randn(6, 4)
+    action, mean, log_std, log_prob, pre_tanh = policy(x, generator=torch.Generator().manual_seed(1))
+    normal = torch.distributions.Normal(mean, log_std.exp())
+    expected = (normal.log_prob(pre_tanh) - torch.log(1 - action.pow(2) + 1e-6)).sum(1, keepdim=True)
+    torch.testing.assert_close(log_prob, expected)
+    assert action.abs().max() < 1
+    det, *_ = policy(x, deterministic=True)
+    torch.testing.assert_close(det, torch.tanh(mean))
+
+
+def test_product_of_gaussians_and_kl():
+    mu = torch.tensor([[[1.0], [3.0]]])
+    var = torch.tensor([[[1.0], [1.0]]])
+    post_mu, post_var = product_of_gaussians(mu, var)
+    torch.testing.assert_close(post_mu, torch.tensor([[2.0]]))
+    torch.testing.assert_close(post_var, torch.tensor([[0.5]]))
+    assert kl_to_unit_gaussian(torch.zeros(3, 5), torch.ones(3, 5)).item() == pytest.approx(0.0)
+    kl = torch.distributions.kl_divergence(torch.distributions.Normal(post_mu, post_var.sqrt()),
+                                           torch.distributions.Normal(0.0, 1.0)).sum()
+    torch.testing.assert_close(kl_to_unit_gaussian(post_mu, post_var), kl)
+
+
+def test_more_context_sharpens_the_posterior():
+    enc = ContextEncoder(3, (8,), 2, torch.Generator().manual_seed(0))
+    c = torch.randn(1, 40, 3)
+    var_few = product_of_gaussians(*enc(c[:, :4]))[1]
+    var_many = product_of_gaussians(*enc(c))[1]
+    assert torch.all(var_many < var_few)

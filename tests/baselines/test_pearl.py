@@ -1,0 +1,120 @@
+import numpy as np
+import pytest
+import torch
+
+from baselines.pearl import (FAMILY_OVERRIDES, PEARL, PRESETS, Optimizers, PEARLAgent, PEARLConfig, bellman_loss,
+                             make_config, policy_loss, update, value_loss)
+
+
+def test_paper_preset_is_oyster_and_family_overrides_apply():
+    cfg = make_config("mtbench/HalfCheetahVel-v0", "paper")
+    assert (cfg.latent_size, cfg.net_size, cfg.meta_batch, cfg.num_initial_steps, cfg.num_tasks_sample) == (5, 300, 16, 2000, 5)
+    assert (cfg.num_steps_prior, cfg.num_extra_rl_steps_posterior, cfg.num_train_steps_per_itr) == (400, 600, 2000)
+    assert (cfg.reward_scale, cfg.kl_lambda, cfg.discount, cfg.soft_target_tau, cfg.batch_size) == (5.0, 0.1, 0.99, 0.005, 256)
+    assert cfg.embedding_batch_size == 100 and cfg.precision == "fp32"
+    ant = make_config("mtbench/AntForwardBackward-v0")
+    assert (ant.meta_batch, ant.num_train_steps_per_itr, ant.num_extra_rl_steps_posterior) == (4, 4000, 600)
+    assert make_config("mtbench/AntGoal-v0").kl_lambda == 1.0
+    assert make_config("mtbench/PointGoal-v0").max_path_length == 20
+    assert set(FAMILY_OVERRIDES) <= {i.id for i in __import__("mtbench").list_envs()}
+
+
+def test_set_overrides_and_their_errors():
+    cfg = make_config("mtbench/PointDir-v0", "fast", {"meta_batch": "3", "precision": "fp32", "kl_lambda": "0.5",
+                                                      "use_next_obs_in_context": "true"})
+    assert (cfg.meta_batch, cfg.kl_lambda, cfg.use_next_obs_in_context) == (3, 0.5, True)
+    with pytest.raises(ValueError, match=r"unknown config field 'meta_bach'; valid fields: \[.*'meta_batch'"):
+        make_config("mtbench/PointDir-v0", "fast", {"meta_bach": "3"})
+    with pytest.raises(ValueError, match="--set meta_batch=three: expected int"):
+        make_config("mtbench/PointDir-v0", "fast", {"meta_batch": "three"})
+    with pytest.raises(ValueError, match="meta_batch must be a positive int, got 0"):
+        make_config("mtbench/PointDir-v0", "fast", {"meta_batch": "0"})
+    with pytest.raises(ValueError, match=r"precision 'fp8' is not one of \('fp32', 'bf16'\)"):
+        make_config("mtbench/PointDir-v0", "fast", {"precision": "fp8"})
+    with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['fast', 'paper', 'smoke'\]"):
+        make_config("mtbench/PointDir-v0", "quick")
+    with pytest.raises(ValueError, match="unknown mtbench id"):
+        make_config("mtbench/Nope-v0")
+    assert set(PRESETS) == {"paper", "fast", "smoke"}
+
+
+def test_losses_are_zero_where_they_must_be():
+    v = torch.full((1, 4, 1), 2.0)
+    q = torch.full((2, 4, 1), 1.0 * 5 + 0.99 * 2.0)
+    r, d = torch.ones(4, 1), torch.zeros(4, 1)
+    assert bellman_loss(q, r, d, v[0], 5.0, 0.99).item() == pytest.approx(0.0)
+    assert bellman_loss(torch.full((2, 4, 1), 5.0), r, torch.ones(4, 1), v[0], 5.0, 0.99).item() == pytest.approx(0.0)
+    q_new, log_pi = torch.full((4, 1), 3.0), torch.full((4, 1), -1.0)
+    assert value_loss(torch.full((4, 1), 4.0), q_new, log_pi).item() == pytest.approx(0.0)
+    assert policy_loss(log_pi, q_new, torch.zeros(4, 2), torch.zeros(4, 2), 1e-3, 1e-3).item() == pytest.approx(-4.0)
+
+
+def make_batch(tasks=3, b=16, obs=4, act=2, n_ctx=8, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    batch = {"obs": torch.randn(tasks, b, obs, generator=g), "actions": torch.rand(tasks, b, act, generator=g) * 2 - 1,
+             "rewards": torch.randn(tasks, b, 1, generator=g), "next_obs": torch.randn(tasks, b, obs, generator=g),
+             "terminals": torch.zeros(tasks, b, 1)}
+    return batch, torch.randn(tasks, n_ctx, obs + act + 1, generator=g)
+
+
+def small_cfg(**kw):
+    return PEARLConfig(net_size=16, encoder_size=16, **kw)
+
+
+def test_update_trains_every_network_as_oyster_does():
+    cfg = small_cfg()
+    agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    opt = Optimizers.create(agent, cfg)
+    before = {k: v.clone() for k, v in agent.state_dict().items()}
+    batch, context = make_batch()
+    stats = update(agent, opt, cfg, batch, context, torch.Generator().manual_seed(1))
+    after = agent.state_dict()
+    for prefix in ("encoder.", "policy.", "qf.", "vf.", "target_vf."):
+        assert any(not torch.equal(before[k], after[k]) for k in after if k.startswith(prefix)), prefix
+    # The target V moved by tau toward V.
+    for k in after:
+        if k.startswith("target_vf."):
+            v_key = "vf." + k[len("target_vf."):]
+            torch.testing.assert_close(after[k], before[k] + cfg.soft_target_tau * (after[v_key] - before[k]))
+    assert all(np.isfinite(float(v)) for v in stats.values())
+
+
+def test_encoder_learns_only_from_the_critic_and_the_kl():
+    cfg = small_cfg(kl_lambda=0.0)
+    agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    opt = Optimizers.create(agent, cfg)
+    opt.qf.param_groups[0]["lr"] = 0.0
+    batch, context = make_batch()
+    update(agent, opt, cfg, batch, context, torch.Generator().manual_seed(1))
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.encoder.parameters())
+    # The policy and V losses never reach the encoder: with a zero Bellman loss weight it would not move.
+    grads = [p.grad.clone() for p in agent.encoder.parameters()]
+    agent.zero_grad()
+    cfg_ib = small_cfg(kl_lambda=1.0)
+    update(agent, opt, cfg_ib, batch, context, torch.Generator().manual_seed(1))
+    assert any(not torch.equal(g, p.grad) for g, p in zip(grads, agent.encoder.parameters()))
+
+
+def test_bf16_update_runs_and_stays_finite():
+    cfg = small_cfg(precision="bf16")
+    agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    stats = update(agent, Optimizers.create(agent, cfg), cfg, *make_batch(), torch.Generator().manual_seed(1))
+    assert all(np.isfinite(float(v)) for v in stats.values())
+    assert next(agent.parameters()).dtype == torch.float32
+
+
+def test_collection_follows_oysters_protocol():
+    cfg = make_config("mtbench/PointGoal-v0", "smoke")
+    algo = PEARL("mtbench/PointGoal-v0", cfg, seed=0)
+    try:
+        algo.initial_collection()
+        n = len(algo.train_tasks)
+        assert all(algo.replay[i].size == cfg.num_initial_steps == algo.enc_replay[i].size for i in range(n))
+        algo.collect_iteration()
+        grown = [i for i in range(n) if algo.replay[i].size > cfg.num_initial_steps]
+        assert 1 <= len(grown) <= cfg.num_tasks_sample
+        for i in grown:  # the encoder buffer was cleared and holds only this iteration's prior-z data
+            assert algo.enc_replay[i].size == cfg.num_steps_prior
+            assert algo.replay[i].size == cfg.num_initial_steps + cfg.num_steps_prior + cfg.num_extra_rl_steps_posterior
+    finally:
+        algo.close()

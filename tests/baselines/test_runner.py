@@ -1,0 +1,136 @@
+"""Run folders: determinism, resume after SIGKILL, corrupt files, NaN handling, the CLI."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import runner
+from baselines.pearl import PEARL, make_config, plugin
+from mtbench.cli import main
+
+ENV = "mtbench/PointGoal-v0"
+TIME_COLUMNS = {"time_total_s", "time_collect_s", "time_train_s", "time_eval_s"}
+
+
+def rows(run_dir):
+    with open(Path(run_dir) / "progress.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in csv.DictReader(f)]
+
+
+def evals(run_dir):
+    return [json.loads(line) for line in (Path(run_dir) / "eval.jsonl").read_text().splitlines()]
+
+
+def smoke(out, iterations=3, seed=0, **extra):
+    overrides = {"num_iterations": str(iterations), **{k: str(v) for k, v in extra.items()}}
+    return plugin.train(ENV, "smoke", seed, out, overrides)
+
+
+def test_run_folder_holds_what_design_md_says(tmp_path):
+    run = smoke(tmp_path / "run", iterations=2)
+    config = json.loads((run / "config.json").read_text())
+    assert {"algo", "env", "seed", "preset", "config", "versions", "git_commit"} <= set(config)
+    assert config["algo"] == "pearl" and config["env"] == ENV and config["config"]["num_iterations"] == 2
+    assert config["versions"]["torch"] and config["versions"]["mujoco"] == "3.3.0"
+    header = list(rows(run)[0].keys())
+    for column in ["iteration", "env_steps", "grad_steps", "return_train", "return_test", "return_train_goal",
+                   "return_test_goal", "normalized_test", "loss_qf", "loss_kl"]:
+        assert column in header
+    lines = evals(run)
+    assert {"iteration", "split", "task_index", "task_type", "episode_returns", "final_return"} <= set(lines[0])
+    assert len(lines[0]["episode_returns"]) == 2  # num_steps_per_eval 40 / max_path_length 20
+    assert {line["split"] for line in lines} == {"train", "test"}
+    state = torch.load(run / runner.CHECKPOINT, weights_only=True)
+    assert state["iteration"] == 1 and state["algorithm"] == "pearl"
+
+
+def test_same_seed_same_progress(tmp_path):
+    a, b = smoke(tmp_path / "a"), smoke(tmp_path / "b")
+    assert rows(a) == rows(b)
+    assert evals(a) == evals(b)
+    assert rows(smoke(tmp_path / "c", seed=1)) != rows(a)
+
+
+def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path):
+    reference = smoke(tmp_path / "reference", iterations=6)
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "mtbench.cli", "train", "pearl", "--env", ENV, "--preset", "smoke",
+               "--seed", "0", "--out", str(out), "--set", "num_iterations=6"]
+    for wait_rows in (2, 4):  # kill twice, at different points
+        proc = subprocess.Popen(command if not (out / "config.json").exists() else
+                                [sys.executable, "-m", "mtbench.cli", "train", "--resume", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            progress = out / "progress.csv"
+            if progress.exists() and len(progress.read_text().splitlines()) > wait_rows:
+                break
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert main(["train", "--resume", str(out)]) == 0
+    assert rows(out) == rows(reference)
+    assert evals(out) == evals(reference)
+
+
+def test_resume_without_a_checkpoint_starts_over(tmp_path):
+    out = tmp_path / "run"
+    smoke(out, iterations=2)
+    (out / runner.CHECKPOINT).unlink()
+    with open(out / "progress.csv", "a") as f:
+        f.write("junk,row\n")
+    plugin.resume(out)
+    assert [r["iteration"] for r in rows(out)] == ["0", "1"]
+
+
+def test_corrupt_files_are_reported(tmp_path):
+    out = tmp_path / "run"
+    smoke(out, iterations=2)
+    (out / runner.CHECKPOINT).write_bytes(b"not a checkpoint")
+    with pytest.raises(runner.RunError, match="corrupt or unreadable"):
+        plugin.resume(out)
+    (out / "config.json").write_text("{")
+    assert main(["train", "--resume", str(out)]) == 2
+    with pytest.raises(runner.RunError, match="already holds a run"):
+        smoke(out)
+
+
+def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    original = PEARL.iteration
+
+    def poisoned(self, it):
+        if it == 2:
+            for buffer in self.replay.buffers:
+                buffer.data["rewards"][:] = np.nan
+        return original(self, it)
+
+    monkeypatch.setattr(PEARL, "iteration", poisoned)
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        smoke(tmp_path / "run", iterations=4)
+    state = runner.load_checkpoint(tmp_path / "run")
+    assert state["iteration"] == 1
+    assert all(torch.isfinite(v).all() for v in state["state"]["agent"].values())
+
+
+def test_cli_train_and_eval(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["train", "pearl", "--env", ENV, "--preset", "smoke", "--out", str(out),
+                 "--set", "num_iterations=1"]) == 0
+    assert main(["eval", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| test | goal |" in printed and (out / "eval_final.jsonl").exists()
+    assert main(["train", "pearl", "--env", ENV, "--out", str(tmp_path / "x"), "--set", "meta_bach=2"]) == 2
+    assert "unknown config field 'meta_bach'" in capsys.readouterr().err
+    assert main(["train", "sac", "--env", ENV, "--out", str(tmp_path / "y")]) == 2
+    assert "unknown agent 'sac'; registered agents: ['pearl']" in capsys.readouterr().err
+    assert main(["train", "pearl", "--env", ENV]) == 2
+    assert "needs --out" in capsys.readouterr().err
