@@ -1,0 +1,132 @@
+"""PEARL gradient steps per second at the paper preset's sizes, against oyster's way of computing them.
+
+Sizes: HalfCheetah-Vel (obs 20, act 6), meta_batch 16, batch 256, embedding batch 100, 300-wide
+networks, synthetic buffers. The reference is oyster's ``_take_step`` computed as oyster computes
+it (separate Q1 and Q2 ``nn.Linear`` MLPs, per-task loops for the product of Gaussians and the
+KL, the KL and Bellman backwards separately with ``retain_graph``, min Q of the new actions with
+weight gradients, separate V and policy backwards), timed in the same run, so the ratio holds on
+any machine. Run: ``make bench``.
+"""
+
+import copy
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from baselines.pearl import Optimizers, PEARLAgent, PEARLConfig, update
+from benchmarks.speed import interleaved_rates
+
+OBS, ACT, T, B, E, L = 20, 6, 16, 256, 100, 5
+
+
+class OysterMlp(nn.Module):
+    def __init__(self, n_in, n_out, hidden=300):
+        super().__init__()
+        self.fcs = nn.ModuleList([nn.Linear(n_in, hidden), nn.Linear(hidden, hidden), nn.Linear(hidden, hidden)])
+        self.last = nn.Linear(hidden, n_out)
+
+    def forward(self, *inputs):
+        h = torch.cat(inputs, dim=1)
+        for fc in self.fcs:
+            h = F.relu(fc(h))
+        return self.last(h)
+
+
+class OysterStep:
+    """oyster's PEARLSoftActorCritic._take_step, op for op (no logging)."""
+
+    def __init__(self):
+        self.encoder = OysterMlp(OBS + ACT + 1, 2 * L, 200)
+        self.policy = OysterMlp(OBS + L, 2 * ACT)
+        self.qf1, self.qf2 = OysterMlp(OBS + ACT + L, 1), OysterMlp(OBS + ACT + L, 1)
+        self.vf = OysterMlp(OBS + L, 1)
+        self.target_vf = copy.deepcopy(self.vf)
+        opt = lambda m: torch.optim.Adam(m.parameters(), lr=3e-4)  # noqa: E731
+        self.opts = [opt(m) for m in (self.encoder, self.policy, self.qf1, self.qf2, self.vf)]
+
+    def __call__(self, obs, actions, rewards, next_obs, terms, context):
+        enc_opt, pol_opt, q1_opt, q2_opt, v_opt = self.opts
+        params = self.encoder(context.view(T * E, -1)).view(T, E, -1)
+        mu, var = params[..., :L], F.softplus(params[..., L:])
+        z_params = []
+        for m, s in zip(torch.unbind(mu), torch.unbind(var)):
+            s = torch.clamp(s, min=1e-7)
+            s_post = 1.0 / torch.sum(torch.reciprocal(s), dim=0)
+            z_params.append((s_post * torch.sum(m / s, dim=0), s_post))
+        z_means = torch.stack([p[0] for p in z_params])
+        z_vars = torch.stack([p[1] for p in z_params])
+        z = torch.stack([torch.distributions.Normal(m, s.sqrt()).rsample() for m, s in zip(z_means, z_vars)])
+        task_z = torch.cat([zz.repeat(B, 1) for zz in z], dim=0)
+        o, a, no = obs.view(T * B, -1), actions.view(T * B, -1), next_obs.view(T * B, -1)
+        out = self.policy(o, task_z.detach())
+        mean, log_std = out[:, :ACT], out[:, ACT:].clamp(-20, 2)
+        normal = torch.distributions.Normal(mean, log_std.exp())
+        pre = normal.rsample()
+        new_a = torch.tanh(pre)
+        log_pi = (normal.log_prob(pre) - torch.log(1 - new_a ** 2 + 1e-6)).sum(1, keepdim=True)
+        q1, q2 = self.qf1(o, a, task_z), self.qf2(o, a, task_z)
+        v_pred = self.vf(o, task_z.detach())
+        with torch.no_grad():
+            target_v = self.target_vf(no, task_z)
+        enc_opt.zero_grad()
+        prior = torch.distributions.Normal(torch.zeros(L), torch.ones(L))
+        kl = torch.sum(torch.stack([torch.distributions.kl.kl_divergence(torch.distributions.Normal(m, s.sqrt()), prior)
+                                    for m, s in zip(torch.unbind(z_means), torch.unbind(z_vars))]))
+        (0.1 * kl).backward(retain_graph=True)
+        q1_opt.zero_grad()
+        q2_opt.zero_grad()
+        q_target = rewards.view(T * B, -1) * 5.0 + (1.0 - terms.view(T * B, -1)) * 0.99 * target_v
+        (torch.mean((q1 - q_target) ** 2) + torch.mean((q2 - q_target) ** 2)).backward()
+        q1_opt.step()
+        q2_opt.step()
+        enc_opt.step()
+        min_q = torch.min(self.qf1(o, new_a, task_z.detach()), self.qf2(o, new_a, task_z.detach()))
+        v_loss = F.mse_loss(v_pred, (min_q - log_pi).detach())
+        v_opt.zero_grad()
+        v_loss.backward()
+        v_opt.step()
+        with torch.no_grad():
+            for tp, p in zip(self.target_vf.parameters(), self.vf.parameters()):
+                tp.mul_(1 - 0.005).add_(0.005 * p)
+        p_loss = (log_pi - min_q).mean() + 1e-3 * (mean ** 2).mean() + 1e-3 * (log_std ** 2).mean()
+        pol_opt.zero_grad()
+        p_loss.backward()
+        pol_opt.step()
+
+
+def synthetic():
+    g = torch.Generator().manual_seed(0)
+    return (torch.randn(T, B, OBS, generator=g), torch.rand(T, B, ACT, generator=g) * 2 - 1,
+            torch.randn(T, B, 1, generator=g), torch.randn(T, B, OBS, generator=g), torch.zeros(T, B, 1),
+            torch.randn(T, E, OBS + ACT + 1, generator=g))
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_update_steps_per_second_vs_oyster(benchmark, precision):
+    torch.set_num_threads(2)
+    obs, actions, rewards, next_obs, terms, context = synthetic()
+    cfg = PEARLConfig(precision=precision, embedding_batch_size=E, embedding_mini_batch_size=E)
+    gen = torch.Generator().manual_seed(0)
+    agent = PEARLAgent(OBS, ACT, cfg, gen)
+    opt = Optimizers.create(agent, cfg)
+    batch = {"obs": obs, "actions": actions, "rewards": rewards, "next_obs": next_obs, "terminals": terms}
+    reference = OysterStep()
+
+    def ours(n):
+        for _ in range(n):
+            update(agent, opt, cfg, batch, context, gen)
+
+    def oyster(n):
+        for _ in range(n):
+            reference(obs, actions, rewards, next_obs, terms, context)
+
+    ours_rate, oyster_rate = interleaved_rates(ours, oyster, steps=10, rounds=3)
+    ratio = ours_rate / oyster_rate
+    target = 2.0 if precision == "fp32" else 4.0
+    benchmark.extra_info.update(steps_per_s=round(ours_rate, 2), oyster_steps_per_s=round(oyster_rate, 2),
+                                ratio=round(ratio, 3), target=target)
+    benchmark.pedantic(ours, args=(2,), rounds=1, iterations=1)
+    print(f"\nPEARL update {precision}: {ours_rate:.2f} steps/s, oyster-style {oyster_rate:.2f} steps/s, "
+          f"ratio {ratio:.2f} (target {target})")
