@@ -509,10 +509,25 @@ class PEARL:
         return {"time_collect_s": t1 - t0, "time_train_s": t2 - t1, **losses}
 
     # Evaluation.
-    def evaluate(self) -> list[dict]:
-        """The meta-test protocol on every test task and as many train tasks: one record per task."""
+    def evaluate(self, iteration: int) -> list[dict]:
+        """The meta-test protocol on every test task and as many train tasks: one record per task.
+
+        Its randomness comes from (seed, iteration) alone, so evaluating more or less often
+        never changes what training does.
+        """
         cfg = self.cfg
         torch.set_num_threads(1)
+        train_rng, train_gen = self.rng, self.torch_gen
+        seq = np.random.SeedSequence(self.seed, spawn_key=(9, iteration))
+        self.rng = np.random.default_rng(seq)
+        self.torch_gen = torch.Generator().manual_seed(int(seq.generate_state(1)[0]))
+        try:
+            return self._evaluate(cfg)
+        finally:
+            self.rng, self.torch_gen = train_rng, train_gen
+            torch.set_num_threads(cfg.num_threads)
+
+    def _evaluate(self, cfg: PEARLConfig) -> list[dict]:
         episodes = cfg.num_steps_per_eval // cfg.max_path_length
         records = []
         for split, tasks in (("train", self.eval_train_tasks), ("test", self.test_tasks)):
@@ -530,7 +545,6 @@ class PEARL:
                 curve = np.mean(np.array(task_runs), axis=0)
                 records.append({"split": split, "task_index": task.index, "task_type": task.type,
                                 "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1])})
-        torch.set_num_threads(cfg.num_threads)
         return records
 
     # Checkpoints.

@@ -13,7 +13,7 @@ interrupted between its rows and its checkpoint) and carries on, so a run killed
 ends with the same ``progress.csv`` as one that never stopped (wall-time columns aside).
 
 An algorithm is a class with ``name``, ``__init__(env_id, cfg, seed)``, ``iteration(it) ->
-dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate() -> list[dict]``,
+dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate(it) -> list[dict]``,
 ``state_dict()``, ``load_state_dict()``, ``close()``, ``env_steps``, ``grad_steps``,
 ``dist`` (the task distribution) and ``test_tasks``.
 """
@@ -272,7 +272,7 @@ def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, pr
         records, t_eval = [], 0.0
         if (it + 1) % cfg.eval_every == 0 or last:
             t1 = time.perf_counter()
-            records = [{"iteration": it, **r} for r in algo.evaluate()]
+            records = [{"iteration": it, **r} for r in algo.evaluate(it)]
             t_eval = time.perf_counter() - t1
         elapsed += time.perf_counter() - t0
         row = {"iteration": it, "env_steps": algo.env_steps, "grad_steps": algo.grad_steps,
@@ -313,7 +313,7 @@ def evaluate_run(algorithm_cls, cfg, run_dir: str | Path) -> list[dict]:
     algo = algorithm_cls(config["env"], cfg, config["seed"])
     try:
         algo.load_state_dict(state["state"])
-        records = [{"iteration": int(state["iteration"]), **r} for r in algo.evaluate()]
+        records = [{"iteration": int(state["iteration"]), **r} for r in algo.evaluate(int(state["iteration"]))]
     finally:
         algo.close()
     with open(run_dir / "eval_final.jsonl", "w") as f:

@@ -134,3 +134,11 @@ def test_cli_train_and_eval(tmp_path, capsys):
     assert "unknown agent 'sac'; registered agents: ['pearl']" in capsys.readouterr().err
     assert main(["train", "pearl", "--env", ENV]) == 2
     assert "needs --out" in capsys.readouterr().err
+
+
+def test_evaluating_more_often_does_not_change_training(tmp_path):
+    every = smoke(tmp_path / "every", iterations=3, eval_every=1)
+    last = smoke(tmp_path / "last", iterations=3, eval_every=3)
+    keep = [k for k in rows(every)[0] if not k.startswith(("return_", "normalized"))]
+    assert [{k: r[k] for k in keep} for r in rows(every)] == [{k: r[k] for k in keep} for r in rows(last)]
+    assert evals(every)[-len(evals(last)):] == evals(last)
