@@ -532,6 +532,7 @@ class PEARL:
         records = []
         for split, tasks in (("train", self.eval_train_tasks), ("test", self.test_tasks)):
             runs: list[list[list[float]]] = [[] for _ in tasks]
+            successes: list[list[bool]] = [[] for _ in tasks]
             width = self.wide_vec.num_envs
             for _ in range(cfg.num_evals):
                 for start in range(0, len(tasks), width):
@@ -539,12 +540,17 @@ class PEARL:
                     returns = sampler.evaluate(self.wide_vec, self, chunk, episodes, cfg.num_exp_traj_eval,
                                                self._vec_seed(), deterministic=cfg.eval_deterministic,
                                                use_next_obs=cfg.use_next_obs_in_context)
-                    for j, r in enumerate(returns):
+                    for j, (r, success) in enumerate(returns):
                         runs[start + j].append(r)
-            for task, task_runs in zip(tasks, runs):
+                        if success is not None:
+                            successes[start + j].append(success)
+            for task, task_runs, task_successes in zip(tasks, runs, successes):
                 curve = np.mean(np.array(task_runs), axis=0)
-                records.append({"split": split, "task_index": task.index, "task_type": task.type,
-                                "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1])})
+                record = {"split": split, "task_index": task.index, "task_type": task.type,
+                          "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1])}
+                if task_successes:  # the fraction of runs whose last episode ended in success
+                    record["success"] = float(np.mean(task_successes))
+                records.append(record)
         return records
 
     # Checkpoints.

@@ -35,6 +35,7 @@ class Trajectory:
     rewards: list = field(default_factory=list)
     next_obs: list = field(default_factory=list)
     terminals: list = field(default_factory=list)
+    success: bool | None = None  # info["success"] at the last step, for task types that have it
 
     def add(self, o, a, r, o2, d) -> None:
         self.obs.append(o)
@@ -86,6 +87,8 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
             o2 = infos["final_obs"][i] if done else next_obs[i]
             current[i].add(obs[i], actions[i], rewards[i], o2, float(terminated[i]))
             if done:
+                if infos.get("_success") is not None and infos["_success"][i]:
+                    current[i].success = bool(infos["success"][i])
                 finished[i].append(current[i])
                 current[i] = Trajectory()
                 if trajectories_done(i, finished[i]):
@@ -118,8 +121,8 @@ def collect(vec, agent, tasks: Sequence[Task], num_steps: int, seed: int, *, pos
 
 
 def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_eval: int, seed: int, *,
-             deterministic: bool = True, use_next_obs: bool = False) -> list[list[float]]:
-    """The returns of ``num_episodes`` adaptation episodes per task (see module docstring)."""
+             deterministic: bool = True, use_next_obs: bool = False) -> list[tuple[list[float], bool | None]]:
+    """Per task: the returns of ``num_episodes`` adaptation episodes, and the last one's success."""
 
     def done(i, trajs):
         return len(trajs) >= num_episodes
@@ -130,4 +133,4 @@ def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_
         return agent.prior_codes(1)[0]
 
     finished = _run(vec, agent, tasks, seed, deterministic, done, next_code)
-    return [[t.ret for t in trajs] for trajs in finished]
+    return [([t.ret for t in trajs], trajs[-1].success) for trajs in finished]

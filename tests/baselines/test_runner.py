@@ -49,6 +49,7 @@ def test_run_folder_holds_what_design_md_says(tmp_path):
     assert {"iteration", "split", "task_index", "task_type", "episode_returns", "final_return"} <= set(lines[0])
     assert len(lines[0]["episode_returns"]) == 2  # num_steps_per_eval 40 / max_path_length 20
     assert {line["split"] for line in lines} == {"train", "test"}
+    assert all(0.0 <= line["success"] <= 1.0 for line in lines), "goal tasks record their success"
     state = torch.load(run / runner.CHECKPOINT, weights_only=True)
     assert state["iteration"] == 1 and state["algorithm"] == "pearl"
 

@@ -1,0 +1,62 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from baselines import sampler
+
+
+class CountingAgent:
+    """Acts with a fixed action; records which codes it was asked for, and the contexts it saw."""
+
+    def __init__(self, act_dim):
+        self.act_dim, self.prior_calls, self.contexts = act_dim, 0, []
+
+    def prior_codes(self, n):
+        self.prior_calls += n
+        return torch.zeros(n, 1)
+
+    def posterior_codes(self, contexts):
+        self.contexts += contexts
+        return torch.ones(len(contexts), 1)
+
+    def act(self, obs, codes, deterministic):
+        # code 1 (posterior) moves right, code 0 (prior) moves left
+        direction = np.where(codes.numpy()[:, :1] > 0, 1.0, -1.0)
+        return np.repeat(direction, self.act_dim, axis=1) * np.array([1.0, 0.0])
+
+
+@pytest.fixture
+def vec():
+    v = gym.make_vec("mtbench/PointDir-v0", num_envs=3)
+    yield v
+    v.close()
+
+
+def test_evaluate_runs_the_protocol(vec):
+    agent = CountingAgent(2)
+    tasks = list(vec.task_distribution.test_tasks[:2])
+    results = sampler.evaluate(vec, agent, tasks, num_episodes=3, num_exp_traj_eval=2, seed=0)
+    assert len(results) == 2 and all(len(returns) == 3 for returns, _ in results)
+    # After episode 1 the prior again, after episode 2 the posterior from both episodes' transitions.
+    assert [len(c) for c in agent.contexts] == [40, 40]
+    assert agent.contexts[0].shape[1] == 2 + 2 + 1  # obs, action, reward
+    for returns, _ in results:
+        assert returns[0] == pytest.approx(returns[1]) and returns[2] == pytest.approx(-returns[0])
+
+
+def test_collect_gives_whole_trajectories_until_the_quota(vec):
+    agent = CountingAgent(2)
+    tasks = list(vec.task_distribution.train_tasks[:3])
+    out = sampler.collect(vec, agent, tasks, num_steps=30, seed=0)
+    assert [[len(t["obs"]) for t in trajs] for trajs in out] == [[20, 20]] * 3
+    t = out[0][0]
+    np.testing.assert_array_equal(t["obs"][1:], t["next_obs"][:-1])
+    assert t["terminals"].sum() == 0 and t["rewards"].shape == (20, 1)
+    post = sampler.collect(vec, agent, tasks[:1], num_steps=40, seed=0, posterior=True,
+                           context_for=lambda i: np.zeros((4, 5), np.float32))
+    assert len(post[0]) == 2 and len(agent.contexts) == 1  # the first trajectory uses the prior
+    with pytest.raises(ValueError, match="context_for"):
+        sampler.collect(vec, agent, tasks, 10, 0, posterior=True)
+    with pytest.raises(ValueError, match="4 tasks for a vector env of 3"):
+        sampler.collect(vec, agent, tasks + tasks[:1], 10, 0)
