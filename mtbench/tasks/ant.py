@@ -95,7 +95,6 @@ whose physics diverges ends it with ``info["physics_diverged"]``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import mujoco

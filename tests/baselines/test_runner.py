@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from baselines import runner
-from baselines.pearl import PEARL, make_config, plugin
+from baselines.pearl import PEARL, plugin
 from mtbench.cli import main
 
 ENV = "mtbench/PointGoal-v0"
