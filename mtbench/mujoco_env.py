@@ -71,6 +71,7 @@ class MujocoEnv(TaskEnv):
         self._renderer: mujoco.Renderer | None = None
         # Live views into MjData, made once: each `data.qpos` access builds a new numpy view.
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._qpos_xy = self._qpos[:2]  # the root's x, y for the planar families
         self._divergence_counts = self.data.warning.number[_DIVERGENCE_WARNINGS]
         super().__init__(task_distribution, reward_mode, render_mode)
 

@@ -229,8 +229,7 @@ class AntEnv(MujocoEnv):
         return diverged
 
     def _transition(self, action: np.ndarray):
-        qpos = self._qpos
-        x0, y0 = float(qpos[0]), float(qpos[1])
+        x0, y0 = self._qpos_xy.tolist()
         if self._simulate(action):
             return self._diverged()
         contact = self._contact_flat

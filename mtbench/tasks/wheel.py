@@ -198,7 +198,7 @@ class WheelEnv(MujocoEnv):
 
     def _transition(self, action: np.ndarray):
         qpos = self._qpos
-        x0, y0 = float(qpos[0]), float(qpos[1])
+        x0, y0 = self._qpos_xy.tolist()
         if self._simulate(action):
             return self._diverged()
         position = qpos.tolist()
