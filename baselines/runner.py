@@ -257,11 +257,21 @@ def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str |
     return run_dir
 
 
+def _tensorboard(run_dir: Path):
+    """A SummaryWriter into ``run_dir/tensorboard`` when the tensorboard package is installed, else None."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"))
+
+
 def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, progress_bar: bool) -> None:
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
         tqdm = None
+    writer = _tensorboard(run.dir)
     iterations = range(start, cfg.num_iterations)
     bar = tqdm(iterations, initial=start, total=cfg.num_iterations, desc=algo.name, disable=None if progress_bar else True) \
         if tqdm is not None else iterations
@@ -282,11 +292,18 @@ def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, pr
         for key in ("time_collect_s", "time_train_s"):
             row[key] = round(row[key], 3)
         run.append(row, records)
+        if writer is not None:
+            for key, value in row.items():
+                if key != "iteration" and isinstance(value, (int, float)) and math.isfinite(value):
+                    writer.add_scalar(key, value, it)
+            writer.flush()
         if (it + 1) % cfg.checkpoint_every == 0 or last:
             save_checkpoint(run.dir, {"algorithm": algo.name, "iteration": it, "time_total_s": elapsed,
                                       "state": algo.state_dict()})
         if records and tqdm is not None and hasattr(bar, "set_postfix"):
             bar.set_postfix(test=f"{row['return_test']:.1f}", train=f"{row['return_train']:.1f}")
+    if writer is not None:
+        writer.close()
 
 
 def read_config(run_dir: str | Path) -> dict:

@@ -143,3 +143,21 @@ def test_evaluating_more_often_does_not_change_training(tmp_path):
     keep = [k for k in rows(every)[0] if not k.startswith(("return_", "normalized"))]
     assert [{k: r[k] for k in keep} for r in rows(every)] == [{k: r[k] for k in keep} for r in rows(last)]
     assert evals(every)[-len(evals(last)):] == evals(last)
+
+
+def test_tensorboard_gets_every_numeric_column_when_installed(tmp_path, monkeypatch):
+    logged = []
+
+    class Writer:
+        def add_scalar(self, key, value, step):
+            logged.append((key, step))
+
+        def flush(self):
+            pass
+
+        def close(self):
+            logged.append(("closed", -1))
+
+    monkeypatch.setattr(runner, "_tensorboard", lambda run_dir: Writer())
+    smoke(tmp_path / "tb", iterations=2)
+    assert ("loss_qf", 1) in logged and ("return_test", 1) in logged and logged[-1] == ("closed", -1)
