@@ -364,8 +364,22 @@ class AgentPlugin:
             raise RunError(f"{run_dir}/config.json has fields this version does not know: {unknown}")
         return config, self.config_class(**config["config"])
 
-    def resume(self, run_dir: str | Path) -> Path:
+    def resume(self, run_dir: str | Path, num_iterations: int | None = None) -> Path:
+        """Continue a run from its last checkpoint, optionally extended to ``num_iterations``.
+
+        Extending changes nothing else: with evaluation and training randomness independent, a
+        run extended from 60 to 120 iterations is the run that was asked for 120 from the start.
+        """
         config, cfg = self._config_of(run_dir)
+        if num_iterations is not None and num_iterations != cfg.num_iterations:
+            if num_iterations < cfg.num_iterations:
+                raise RunError(f"a run can be extended, not shortened: it has num_iterations "
+                               f"{cfg.num_iterations}, asked for {num_iterations}")
+            config.setdefault("extended", []).append({"from": cfg.num_iterations, "to": num_iterations})
+            config["config"]["num_iterations"] = num_iterations
+            cfg = self.config_class(**config["config"])
+            path = Path(run_dir) / "config.json"
+            _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
         return train(self.algorithm, cfg, env_id=config["env"], seed=config["seed"], preset=config["preset"],
                      out=run_dir, resume=True, stat_names=list(self.stat_names))
 

@@ -82,9 +82,19 @@ def _run_algo(run_dir: str) -> str:
 
 def _train(args: argparse.Namespace) -> int:
     if args.resume:
-        if args.algo or args.env or args.out or args.set:
-            raise ValueError("--resume DIR takes no ALGO, --env, --out or --set: the run's config.json has them")
-        load_agent(_run_algo(args.resume)).resume(args.resume)
+        if args.algo or args.env or args.out:
+            raise ValueError("--resume DIR takes no ALGO, --env or --out: the run's config.json has them")
+        overrides = _overrides(args.set)
+        if set(overrides) - {"num_iterations"}:
+            raise ValueError(f"--resume takes only --set num_iterations=N (to extend the run), got {sorted(overrides)}")
+        extend = None
+        if "num_iterations" in overrides:
+            try:
+                extend = int(overrides["num_iterations"])
+            except ValueError:
+                raise ValueError(f"--set num_iterations={overrides['num_iterations']}: expected int") from None
+        agent = load_agent(_run_algo(args.resume))
+        agent.resume(args.resume, extend) if extend is not None else agent.resume(args.resume)
         return 0
     missing = [flag for flag, value in (("ALGO", args.algo), ("--env", args.env), ("--out", args.out)) if not value]
     if missing:
@@ -126,7 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="the run folder to create")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeatable)")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint "
+                   "(with --set num_iterations=N: extend it to N iterations)")
     p.set_defaults(run=_train)
     p = sub.add_parser("eval", help="evaluate a run's last checkpoint with the meta-test protocol")
     p.add_argument("run_dir", metavar="DIR", help="a run folder")

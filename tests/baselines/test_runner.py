@@ -161,3 +161,17 @@ def test_tensorboard_gets_every_numeric_column_when_installed(tmp_path, monkeypa
     monkeypatch.setattr(runner, "_tensorboard", lambda run_dir: Writer())
     smoke(tmp_path / "tb", iterations=2)
     assert ("loss_qf", 1) in logged and ("return_test", 1) in logged and logged[-1] == ("closed", -1)
+
+
+def test_extending_a_finished_run_gives_the_longer_run(tmp_path, capsys):
+    longer = smoke(tmp_path / "longer", iterations=3)
+    extended = smoke(tmp_path / "extended", iterations=2)
+    assert main(["train", "--resume", str(extended), "--set", "num_iterations=3"]) == 0
+    assert rows(extended) == rows(longer)
+    assert evals(extended)[-len(evals(longer)):] == evals(longer)
+    config = json.loads((extended / "config.json").read_text())
+    assert config["config"]["num_iterations"] == 3 and config["extended"] == [{"from": 2, "to": 3}]
+    assert main(["train", "--resume", str(extended), "--set", "num_iterations=1"]) == 2
+    assert "extended, not shortened" in capsys.readouterr().err
+    assert main(["train", "--resume", str(extended), "--set", "meta_batch=2"]) == 2
+    assert "only --set num_iterations" in capsys.readouterr().err
