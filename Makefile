@@ -20,7 +20,7 @@ test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m pytest benchmarks -q --benchmark-columns=mean,stddev,rounds
+	MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE $(BIN)/python -m pytest benchmarks -q -s --benchmark-columns=mean,stddev,rounds
 
 clean:
 	rm -rf $(VENV) .pytest_cache .benchmarks

@@ -103,8 +103,18 @@ def synthetic():
             torch.randn(T, E, OBS + ACT + 1, generator=g))
 
 
+def _has_fast_bf16() -> bool:
+    try:
+        flags = open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_update_steps_per_second_vs_oyster(benchmark, precision):
+    if precision == "bf16" and not _has_fast_bf16():
+        pytest.skip("this CPU has neither AMX nor AVX-512 BF16: bfloat16 matmul is emulated and far slower than fp32")
     torch.set_num_threads(2)
     obs, actions, rewards, next_obs, terms, context = synthetic()
     cfg = PEARLConfig(precision=precision, embedding_batch_size=E, embedding_mini_batch_size=E)
