@@ -90,6 +90,14 @@ class MujocoEnv(TaskEnv):
         """Back to the model's initial state (time 0, zero controls, warnings cleared)."""
         mujoco.mj_resetData(self.model, self.data)
 
+    def _reset_with_noise(self, scale: float) -> None:
+        """The initial state with qpos + U(-scale, scale) and qvel + scale·N(0, 1), as gym's
+        locomotion envs and PEARL reset (all randomness from ``self.np_random``)."""
+        self._reset_physics()
+        qpos = self.init_qpos + self.np_random.uniform(-scale, scale, size=self.model.nq)
+        qvel = self.init_qvel + scale * self.np_random.standard_normal(self.model.nv)
+        self.set_state(qpos, qvel)
+
     def _simulate(self, action: np.ndarray) -> bool:
         """Apply ``action`` as controls for ``frame_skip`` steps; True if the physics diverged."""
         self._ctrl[:] = action

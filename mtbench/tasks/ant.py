@@ -215,11 +215,7 @@ class AntEnv(MujocoEnv):
         self._ctrl_weight, self._survive, self._terminates = _cost_terms(task.type, self.reward_mode)
 
     def _reset_state(self) -> np.ndarray:
-        self._reset_physics()
-        noise = self.reset_noise_scale
-        qpos = self.init_qpos + self.np_random.uniform(-noise, noise, size=self.model.nq)
-        qvel = self.init_qvel + noise * self.np_random.standard_normal(self.model.nv)
-        self.set_state(qpos, qvel)
+        self._reset_with_noise(self.reset_noise_scale)
         mujoco.mj_rnePostConstraint(self.model, self.data)
         return self._observe()
 

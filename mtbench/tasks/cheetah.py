@@ -135,11 +135,7 @@ class HalfCheetahEnv(MujocoEnv):
             self._target, self._sign = None, _DIRECTIONS[task.type]
 
     def _reset_state(self) -> np.ndarray:
-        self._reset_physics()
-        noise = self.reset_noise_scale
-        qpos = self.init_qpos + self.np_random.uniform(-noise, noise, size=self.model.nq)
-        qvel = self.init_qvel + noise * self.np_random.standard_normal(self.model.nv)
-        self.set_state(qpos, qvel)
+        self._reset_with_noise(self.reset_noise_scale)
         return self._observe()
 
     def _transition(self, action: np.ndarray):
