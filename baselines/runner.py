@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import importlib.metadata
+import io
 import json
 import math
 import os
@@ -180,7 +181,6 @@ class Run:
 
     def _write_progress(self, rows: list[dict]) -> None:
         def write(f):
-            import io
             text = io.StringIO()
             writer = csv.DictWriter(text, fieldnames=self.columns)
             writer.writeheader()

@@ -2,6 +2,13 @@
 
 import re
 
+import mtbench
+
+
+def task(env, task_type: str, **params) -> mtbench.Task:
+    """A hand-made task of ``env``'s distribution (split 'sampled')."""
+    return mtbench.Task(task_type, params, 0, "sampled", env.unwrapped.task_distribution.name)
+
 
 def _indices(cell: str) -> list[int] | None:
     """The indices a table cell lists: '3', '0, 1' or '29-112'; None for a non-index cell."""

@@ -5,11 +5,8 @@ import numpy as np
 import pytest
 
 import mtbench
+from tests.helpers import task
 from mtbench.tasks import ant
-
-
-def task(env, task_type, **params):
-    return mtbench.Task(task_type, params, 0, "sampled", env.unwrapped.task_distribution.name)
 
 
 def test_constants_are_the_docstring_s():

@@ -4,13 +4,10 @@ import numpy as np
 import pytest
 
 import mtbench
+from tests.helpers import task
 from mtbench.tasks import wheel
 
 FORWARD, BACKWARD, SPIN_LEFT = np.array([1.0, 1.0]), np.array([-1.0, -1.0]), np.array([-1.0, 1.0])
-
-
-def task(env, task_type, **params):
-    return mtbench.Task(task_type, params, 0, "sampled", env.unwrapped.task_distribution.name)
 
 
 def drive(env, action, steps):
