@@ -247,13 +247,18 @@ def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | 
 
 # ------------------------------------------------------------------------------------------ agent
 class PEARLAgent(torch.nn.Module):
-    """q(z|c), the z-conditioned policy, twin Q, V and target V."""
+    """q(z|c), the z-conditioned policy, twin Q, V and target V.
+
+    The update talks to the networks through :meth:`encode`, :meth:`pi`, :meth:`q`, :meth:`v` and
+    :meth:`target_v`, whose inputs are flat rows (tasks·batch, dim) and a ``structures`` argument
+    that PEARL ignores (Modular PEARL's agent conditions on it; see :mod:`baselines.modular_pearl`).
+    """
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: PEARLConfig, generator: torch.Generator):
         super().__init__()
         hidden = (cfg.net_size,) * 3
-        context_size = obs_dim + act_dim + 1 + (obs_dim if cfg.use_next_obs_in_context else 0)
-        self.encoder = ContextEncoder(context_size, (cfg.encoder_size,) * 3, cfg.latent_size, generator)
+        self.encoder = ContextEncoder(encoder_input_size(obs_dim, act_dim, cfg), (cfg.encoder_size,) * 3,
+                                      cfg.latent_size, generator)
         self.policy = TanhGaussianPolicy(obs_dim + cfg.latent_size, hidden, act_dim, generator)
         self.qf = Ensemble(2, obs_dim + act_dim + cfg.latent_size, hidden, 1, generator)
         self.vf = Ensemble(1, obs_dim + cfg.latent_size, hidden, 1, generator)
@@ -262,17 +267,38 @@ class PEARLAgent(torch.nn.Module):
         self.latent_size = cfg.latent_size
         self.use_ib = cfg.use_information_bottleneck
 
+    def encode(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size).
 
-def infer(agent: PEARLAgent, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size).
+        With the information bottleneck, the product of the per-transition Gaussians; without it,
+        z is the mean of the factors' means (oyster averages the encoder outputs) and var is 0.
+        """
+        mu, var = self.encoder(context)
+        if self.use_ib:
+            return product_of_gaussians(mu, var)
+        return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
 
-    With the information bottleneck, the product of the per-transition Gaussians; without it,
-    z is the mean of the factors' means (oyster averages the encoder outputs) and var is 0.
-    """
-    mu, var = agent.encoder(context)
-    if agent.use_ib:
-        return product_of_gaussians(mu, var)
-    return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
+    def pi(self, obs, z, structures=None, deterministic=False, generator=None):
+        return self.policy(torch.cat([obs, z], dim=1), deterministic=deterministic, generator=generator)
+
+    def q(self, obs, actions, z, structures=None, frozen=False):
+        return self.qf(torch.cat([obs, actions, z], dim=1), params=self.qf.frozen_params() if frozen else None)
+
+    def v(self, obs, z, structures=None):
+        return self.vf(torch.cat([obs, z], dim=1))[0]
+
+    def target_v(self, obs, z, structures=None):
+        return self.target_vf(torch.cat([obs, z], dim=1))[0]
+
+
+def encoder_input_size(obs_dim: int, act_dim: int, cfg) -> int:
+    return obs_dim + act_dim + 1 + (obs_dim if cfg.use_next_obs_in_context else 0)
+
+
+def encoder_input(transitions: dict[str, np.ndarray], use_next_obs: bool) -> np.ndarray:
+    """The encoder's (s, a, r[, s']) rows of some transitions, concatenated on the last axis."""
+    parts = [transitions["obs"], transitions["actions"], transitions["rewards"]]
+    return np.concatenate(parts + ([transitions["next_obs"]] if use_next_obs else []), axis=-1)
 
 
 def sample_z(mu: torch.Tensor, var: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
@@ -329,22 +355,27 @@ def _autocast(precision: str):
 
 
 def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str, torch.Tensor],
-           context: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
-    """One PEARL gradient step (oyster's ``_take_step``) on a meta-batch: batch fields (T, B, dim)."""
+           context: torch.Tensor, generator: torch.Generator, structures: torch.Tensor | None = None,
+           ) -> dict[str, torch.Tensor]:
+    """One PEARL gradient step (oyster's ``_take_step``) on a meta-batch: batch fields (T, B, dim).
+
+    ``structures`` (T, ...) is passed through to the networks: Modular PEARL's graph structures;
+    PEARL has none.
+    """
     tasks, b, _ = batch["obs"].shape
     flat = {k: v.reshape(tasks * b, -1) for k, v in batch.items()}
     with _autocast(cfg.precision):
-        mu, var = infer(agent, context)
+        mu, var = agent.encode(context)
     mu, var = mu.float(), var.float()
     z = sample_z(mu, var, generator) if agent.use_ib else mu
     z_rows = z.repeat_interleave(b, dim=0)
     z_fixed = z_rows.detach()
     with _autocast(cfg.precision):
-        new_actions, mean, log_std, log_pi, _ = agent.policy(torch.cat([flat["obs"], z_fixed], dim=1), generator=generator)
-        q_pred = agent.qf(torch.cat([flat["obs"], flat["actions"], z_rows], dim=1))
-        v_pred = agent.vf(torch.cat([flat["obs"], z_fixed], dim=1))[0]
+        new_actions, mean, log_std, log_pi, _ = agent.pi(flat["obs"], z_fixed, structures, generator=generator)
+        q_pred = agent.q(flat["obs"], flat["actions"], z_rows, structures)
+        v_pred = agent.v(flat["obs"], z_fixed, structures)
         with torch.no_grad():
-            target_v = agent.target_vf(torch.cat([flat["next_obs"], z_rows], dim=1))[0]
+            target_v = agent.target_v(flat["next_obs"], z_rows, structures)
 
     # Q and encoder: Bellman loss (+ KL for the encoder), then step.
     kl = kl_to_unit_gaussian(mu, var) if agent.use_ib else torch.zeros(())
@@ -358,7 +389,7 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
 
     # V and policy, against min Q of the fresh actions under the updated Q (input gradients only).
     with _autocast(cfg.precision):
-        q_new = agent.qf(torch.cat([flat["obs"], new_actions, z_fixed], dim=1), params=agent.qf.frozen_params())
+        q_new = agent.q(flat["obs"], new_actions, z_fixed, structures, frozen=True)
     min_q_new = q_new.float().min(dim=0).values
     log_pi, mean, log_std = log_pi.float(), mean.float(), log_std.float()
     vf_loss = value_loss(v_pred.float(), min_q_new, log_pi)
@@ -398,43 +429,44 @@ class PEARL:
 
         self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
         self.torch_gen = torch.Generator().manual_seed(int(np.random.SeedSequence(seed, spawn_key=(8,)).generate_state(1)[0]))
-        init_gen = torch.Generator().manual_seed(seed)
-        self.agent = PEARLAgent(self.obs_dim, self.act_dim, cfg, init_gen)
-        self.opt = Optimizers.create(self.agent, cfg)
+        self.agent, self.opt = self.make_agent(torch.Generator().manual_seed(seed))
         n = len(self.train_tasks)
         self.replay = MultiTaskReplayBuffer(n, self.obs_dim, self.act_dim, cfg.replay_buffer_size)
         self.enc_replay = MultiTaskReplayBuffer(n, self.obs_dim, self.act_dim, cfg.replay_buffer_size)
         self.env_steps = 0
         self.grad_steps = 0
 
-    # The sampler's agent interface.
+    def make_agent(self, generator: torch.Generator) -> tuple[PEARLAgent, Optimizers]:
+        agent = PEARLAgent(self.obs_dim, self.act_dim, self.cfg, generator)
+        return agent, Optimizers.create(agent, self.cfg)
+
+    # The sampler's agent interface: a code is z.
     def prior_codes(self, n: int) -> torch.Tensor:
         mu, var = torch.zeros(n, self.cfg.latent_size), torch.ones(n, self.cfg.latent_size)
         return sample_z(mu, var, self.torch_gen) if self.cfg.use_information_bottleneck else mu
 
     @torch.no_grad()
-    def posterior_codes(self, contexts: list[np.ndarray]) -> torch.Tensor:
+    def posterior_codes(self, contexts: list[dict[str, np.ndarray]], previous: torch.Tensor | None = None) -> torch.Tensor:
+        """z ~ q(z|c) for each context (a dict of transition arrays); ``previous`` codes are not needed."""
         out = []
         for context in contexts:
-            mu, var = infer(self.agent, torch.as_tensor(context, dtype=torch.float32)[None])
+            rows = encoder_input(context, self.cfg.use_next_obs_in_context)
+            mu, var = self.agent.encode(torch.as_tensor(rows, dtype=torch.float32)[None])
             out.append(sample_z(mu, var, self.torch_gen)[0] if self.cfg.use_information_bottleneck else mu[0])
         return torch.stack(out)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, codes: torch.Tensor, deterministic: bool) -> np.ndarray:
-        x = torch.cat([torch.as_tensor(obs, dtype=torch.float32), codes], dim=1)
-        return self.agent.policy(x, deterministic=deterministic, generator=self.torch_gen)[0].numpy().astype(np.float64)
+        obs = torch.as_tensor(obs, dtype=torch.float32)
+        return self.agent.pi(obs, codes, deterministic=deterministic, generator=self.torch_gen)[0].numpy().astype(np.float64)
 
     # Collection.
     def _vec_seed(self) -> int:
         return int(self.rng.integers(2**31))
 
-    def _context_for(self, task_index: int) -> np.ndarray:
+    def _context_for(self, task_index: int) -> dict[str, np.ndarray]:
         batch = self.enc_replay.sample([task_index], self.cfg.embedding_batch_size, self.rng)
-        parts = [batch["obs"][0], batch["actions"][0], batch["rewards"][0]]
-        if self.cfg.use_next_obs_in_context:
-            parts.append(batch["next_obs"][0])
-        return np.concatenate(parts, axis=1)
+        return {name: values[0] for name, values in batch.items()}
 
     def _collect(self, vec, indices: list[int], num_steps: int, posterior: bool, add_to_enc: bool) -> None:
         if num_steps <= 0:
@@ -482,10 +514,9 @@ class PEARL:
         for _ in range(n):
             indices = [int(i) for i in self.rng.integers(0, len(self.train_tasks), cfg.meta_batch)]
             batch = {k: torch.from_numpy(v) for k, v in self.replay.sample(indices, cfg.batch_size, self.rng).items()}
-            ctx = self.enc_replay.sample(indices, cfg.embedding_batch_size, self.rng)
-            parts = [ctx["obs"], ctx["actions"], ctx["rewards"]] + ([ctx["next_obs"]] if cfg.use_next_obs_in_context else [])
-            context = torch.from_numpy(np.concatenate(parts, axis=2))
-            stats = update(self.agent, self.opt, cfg, batch, context, self.torch_gen)
+            context = {k: torch.from_numpy(v) for k, v in
+                       self.enc_replay.sample(indices, cfg.embedding_batch_size, self.rng).items()}
+            stats = self.train_step(indices, batch, context)
             for key, value in stats.items():
                 sums[key] = sums.get(key, 0.0) + value
             self.grad_steps += 1
@@ -494,6 +525,13 @@ class PEARL:
         if bad:
             raise FloatingPointError(f"non-finite {bad} at gradient step {self.grad_steps}: {means}")
         return means
+
+    def train_step(self, indices: list[int], batch: dict[str, torch.Tensor], context: dict[str, torch.Tensor],
+                   ) -> dict[str, torch.Tensor]:
+        """One gradient step on the meta-batch of train tasks ``indices`` (context: the encoder's transitions)."""
+        rows = torch.from_numpy(encoder_input({k: v.numpy() for k, v in context.items()},
+                                              self.cfg.use_next_obs_in_context))
+        return update(self.agent, self.opt, self.cfg, batch, rows, self.torch_gen)
 
     def iteration(self, it: int) -> dict[str, float]:
         """Collect (the initial pool first, at iteration 0) and train; returns timings and mean losses."""
@@ -533,25 +571,31 @@ class PEARL:
         for split, tasks in (("train", self.eval_train_tasks), ("test", self.test_tasks)):
             runs: list[list[list[float]]] = [[] for _ in tasks]
             successes: list[list[bool]] = [[] for _ in tasks]
+            codes: list[list[torch.Tensor]] = [[] for _ in tasks]
             width = self.wide_vec.num_envs
             for _ in range(cfg.num_evals):
                 for start in range(0, len(tasks), width):
                     chunk = list(tasks[start:start + width])
                     returns = sampler.evaluate(self.wide_vec, self, chunk, episodes, cfg.num_exp_traj_eval,
-                                               self._vec_seed(), deterministic=cfg.eval_deterministic,
-                                               use_next_obs=cfg.use_next_obs_in_context)
-                    for j, (r, success) in enumerate(returns):
+                                               self._vec_seed(), deterministic=cfg.eval_deterministic)
+                    for j, (r, success, code) in enumerate(returns):
                         runs[start + j].append(r)
+                        codes[start + j].append(code)
                         if success is not None:
                             successes[start + j].append(success)
-            for task, task_runs, task_successes in zip(tasks, runs, successes):
+            for task, task_runs, task_successes, task_codes in zip(tasks, runs, successes, codes):
                 curve = np.mean(np.array(task_runs), axis=0)
                 record = {"split": split, "task_index": task.index, "task_type": task.type,
-                          "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1])}
+                          "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1]),
+                          **self.code_record(task_codes)}
                 if task_successes:  # the fraction of runs whose last episode ended in success
                     record["success"] = float(np.mean(task_successes))
                 records.append(record)
         return records
+
+    def code_record(self, codes: list[torch.Tensor]) -> dict:
+        """What eval.jsonl keeps of a task's final codes (one per run): nothing for PEARL."""
+        return {}
 
     # Checkpoints.
     def state_dict(self) -> dict:

@@ -12,9 +12,12 @@ callers in ``rl_algorithm.py``, with one task per sub-env instead of one task at
   ``num_exp_traj_eval`` trajectories are in, the code is drawn from the posterior given that
   context after every trajectory.
 
-The agent is anything with ``prior_codes(n)``, ``posterior_codes(contexts)`` and
+The agent is anything with ``prior_codes(n)``, ``posterior_codes(contexts, previous)`` and
 ``act(obs, codes, deterministic)``; a code is one row of a float tensor (PEARL's z, or Modular
-PEARL's z with its graph). Sub-envs that have finished their quota keep stepping (the vector env
+PEARL's z with its graph structure), a context a dict of transition arrays ("obs", "actions",
+"rewards", "next_obs", "terminals", each (n, dim)). At meta-test time ``previous`` holds the
+task's current code (Modular PEARL anneals its structure onward from it); while collecting it is
+None (a fresh code from the posterior, as oyster's ``infer_posterior``). Sub-envs that have finished their quota keep stepping (the vector env
 steps all of them) and their data is dropped.
 """
 
@@ -36,6 +39,7 @@ class Trajectory:
     next_obs: list = field(default_factory=list)
     terminals: list = field(default_factory=list)
     success: bool | None = None  # info["success"] at the last step, for task types that have it
+    code: object = None  # the agent's code for this trajectory
 
     def add(self, o, a, r, o2, d) -> None:
         self.obs.append(o)
@@ -58,11 +62,9 @@ class Trajectory:
         return float(np.sum(self.rewards, dtype=np.float64))
 
 
-def context_of(traj_arrays: Sequence[dict[str, np.ndarray]], use_next_obs: bool) -> np.ndarray:
-    """The encoder input (obs, action, reward[, next_obs]) of some trajectories, (n, context_size)."""
-    parts = [np.concatenate([t["obs"], t["actions"], t["rewards"]] + ([t["next_obs"]] if use_next_obs else []), axis=1)
-             for t in traj_arrays]
-    return np.concatenate(parts, axis=0)
+def context_of(traj_arrays: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """All transitions of some trajectories, one array per field."""
+    return {name: np.concatenate([t[name] for t in traj_arrays], axis=0) for name in traj_arrays[0]}
 
 
 def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, trajectories_done: Callable,
@@ -75,7 +77,7 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
     obs, _ = vec.reset(seed=seed, options={"tasks": padded})
     codes = agent.prior_codes(vec.num_envs)
     finished = [[] for _ in range(n)]
-    current = [Trajectory() for _ in range(n)]
+    current = [Trajectory(code=codes[i].clone()) for i in range(n)]
     active = [True] * n
     while any(active):
         actions = agent.act(obs, codes, deterministic)
@@ -90,11 +92,11 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
                 if infos.get("_success") is not None and infos["_success"][i]:
                     current[i].success = bool(infos["success"][i])
                 finished[i].append(current[i])
-                current[i] = Trajectory()
                 if trajectories_done(i, finished[i]):
                     active[i] = False
                 else:
-                    codes[i] = on_trajectory_end(i, finished[i])
+                    codes[i] = on_trajectory_end(i, finished[i], codes[i:i + 1].clone())
+                    current[i] = Trajectory(code=codes[i].clone())
         obs = next_obs
     return finished
 
@@ -111,7 +113,7 @@ def collect(vec, agent, tasks: Sequence[Task], num_steps: int, seed: int, *, pos
     def done(i, trajs):
         return sum(len(t) for t in trajs) >= num_steps
 
-    def next_code(i, trajs):
+    def next_code(i, trajs, code):
         if posterior:
             return agent.posterior_codes([context_for(i)])[0]
         return agent.prior_codes(1)[0]
@@ -121,16 +123,16 @@ def collect(vec, agent, tasks: Sequence[Task], num_steps: int, seed: int, *, pos
 
 
 def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_eval: int, seed: int, *,
-             deterministic: bool = True, use_next_obs: bool = False) -> list[tuple[list[float], bool | None]]:
-    """Per task: the returns of ``num_episodes`` adaptation episodes, and the last one's success."""
-
+             deterministic: bool = True) -> list[tuple[list[float], bool | None, object]]:
+    """Per task: the returns of ``num_episodes`` adaptation episodes, the last one's success, and the
+    code it ran with."""
     def done(i, trajs):
         return len(trajs) >= num_episodes
 
-    def next_code(i, trajs):
+    def next_code(i, trajs, code):
         if len(trajs) >= num_exp_traj_eval:
-            return agent.posterior_codes([context_of([t.arrays() for t in trajs], use_next_obs)])[0]
+            return agent.posterior_codes([context_of([t.arrays() for t in trajs])], previous=code)[0]
         return agent.prior_codes(1)[0]
 
     finished = _run(vec, agent, tasks, seed, deterministic, done, next_code)
-    return [([t.ret for t in trajs], trajs[-1].success) for trajs in finished]
+    return [([t.ret for t in trajs], trajs[-1].success, trajs[-1].code) for trajs in finished]

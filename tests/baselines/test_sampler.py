@@ -10,14 +10,15 @@ class CountingAgent:
     """Acts with a fixed action; records which codes it was asked for, and the contexts it saw."""
 
     def __init__(self, act_dim):
-        self.act_dim, self.prior_calls, self.contexts = act_dim, 0, []
+        self.act_dim, self.prior_calls, self.contexts, self.previous = act_dim, 0, [], []
 
     def prior_codes(self, n):
         self.prior_calls += n
         return torch.zeros(n, 1)
 
-    def posterior_codes(self, contexts):
+    def posterior_codes(self, contexts, previous=None):
         self.contexts += contexts
+        self.previous.append(previous)
         return torch.ones(len(contexts), 1)
 
     def act(self, obs, codes, deterministic):
@@ -37,12 +38,16 @@ def test_evaluate_runs_the_protocol(vec):
     agent = CountingAgent(2)
     tasks = list(vec.task_distribution.test_tasks[:2])
     results = sampler.evaluate(vec, agent, tasks, num_episodes=3, num_exp_traj_eval=2, seed=0)
-    assert len(results) == 2 and all(len(returns) == 3 for returns, _ in results)
-    # After episode 1 the prior again, after episode 2 the posterior from both episodes' transitions.
-    assert [len(c) for c in agent.contexts] == [40, 40]
-    assert agent.contexts[0].shape[1] == 2 + 2 + 1  # obs, action, reward
-    for returns, _ in results:
+    assert len(results) == 2 and all(len(returns) == 3 for returns, _, _ in results)
+    # After episode 1 the prior again, after episode 2 the posterior from both episodes' transitions,
+    # told the code the task ran with so far.
+    assert [len(c["obs"]) for c in agent.contexts] == [40, 40]
+    assert {k: v.shape[1] for k, v in agent.contexts[0].items()} == \
+        {"obs": 2, "actions": 2, "rewards": 1, "next_obs": 2, "terminals": 1}
+    assert [p.tolist() for p in agent.previous] == [[[0.0]], [[0.0]]]
+    for returns, _, final_code in results:
         assert returns[0] == pytest.approx(returns[1]) and returns[2] == pytest.approx(-returns[0])
+        assert final_code.tolist() == [1.0]  # the last episode ran on the posterior's code
 
 
 def test_collect_gives_whole_trajectories_until_the_quota(vec):
@@ -54,8 +59,9 @@ def test_collect_gives_whole_trajectories_until_the_quota(vec):
     np.testing.assert_array_equal(t["obs"][1:], t["next_obs"][:-1])
     assert t["terminals"].sum() == 0 and t["rewards"].shape == (20, 1)
     post = sampler.collect(vec, agent, tasks[:1], num_steps=40, seed=0, posterior=True,
-                           context_for=lambda i: np.zeros((4, 5), np.float32))
+                           context_for=lambda i: {"obs": np.zeros((4, 2), np.float32)})
     assert len(post[0]) == 2 and len(agent.contexts) == 1  # the first trajectory uses the prior
+    assert agent.previous == [None]  # collection draws a fresh code
     with pytest.raises(ValueError, match="context_for"):
         sampler.collect(vec, agent, tasks, 10, 0, posterior=True)
     with pytest.raises(ValueError, match="4 tasks for a vector env of 3"):
