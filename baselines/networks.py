@@ -1,5 +1,6 @@
-"""The networks PEARL and Modular PEARL share: MLPs with rlkit's initialisation, a twin Q in one
-pass, the tanh-Gaussian policy and the product-of-Gaussians context encoder.
+"""The networks of PEARL and Modular PEARL: MLPs with rlkit's initialisation, a twin Q in one
+pass, the tanh-Gaussian policy and the product-of-Gaussians context encoder; for Modular PEARL,
+graph-structure-conditioned networks and the product-of-categoricals graph encoder.
 
 Initialisation follows rlkit (oyster ``rlkit/torch/networks.py``, ``pytorch_util.fanin_init``):
 hidden weights uniform in ±1/sqrt(size(0)) (rlkit's "fan-in" reads ``weight.size(0)``, which for
@@ -85,20 +86,7 @@ class TanhGaussianPolicy(nn.Module):
     def forward(self, x: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
         """(action, mean, log_std, log_prob, pre_tanh) for inputs x of shape (n, input_size)."""
         h = F.relu(self.trunk(x))
-        out = self.heads(h)[0]
-        mean, log_std = out[:, :self.action_size], out[:, self.action_size:]
-        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-        if deterministic:
-            pre_tanh = mean
-        else:
-            noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
-            pre_tanh = mean + log_std.exp() * noise
-        action = torch.tanh(pre_tanh)
-        log_prob = None
-        if not deterministic:
-            normal_log_prob = -0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)
-            log_prob = (normal_log_prob - torch.log(1 - action.pow(2) + TANH_EPS)).sum(dim=1, keepdim=True)
-        return action, mean, log_std, log_prob, pre_tanh
+        return tanh_gaussian(self.heads(h)[0], self.action_size, deterministic, generator)
 
 
 def product_of_gaussians(mu: torch.Tensor, var: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -128,3 +116,105 @@ class ContextEncoder(nn.Module):
         tasks, n, _ = context.shape
         params = self.net(context.reshape(tasks * n, -1))[0].reshape(tasks, n, -1)
         return params[..., :self.latent_size], F.softplus(params[..., self.latent_size:])
+
+
+# ----------------------------------------------------------------------- Modular PEARL's networks
+class GraphEnsemble(nn.Module):
+    """``k`` graph-structure-conditioned networks in one pass (Modular PEARL's policy and value nets).
+
+    An input layer maps x to ``node_size`` features, copied onto each of ``num_nodes`` nodes; then
+    ``num_layers`` graph convolutions over the complete graph with self-loops, in which edge
+    i -> j of type e carries the message W_e h_i + b_e (each edge type has its own weights, per
+    layer and member) and node j takes the ReLU of the mean of its incoming messages; then mean
+    pooling over nodes and a linear output layer. A structure gives the type of each of the N²
+    edges, flattened row-major (edge i -> j at index i·N + j).
+
+    Inputs are (T, B, in) with one structure per group of B rows, ``structures`` (T, N²) long;
+    the output is (k, T, B, out). A layer is one batched matmul per group with a block matrix
+    whose (i, j) block is W_{e_ij} / N, so its cost is that of an MLP layer of width N·node_size.
+
+    Symmetry: as every node starts from the same features and pooling is a mean, relabelling
+    the nodes (edge i -> j becomes π(i) -> π(j)) leaves the output unchanged; structures that
+    differ otherwise generally give different outputs. Edge-type weights get gradient only from
+    the edges that use that type.
+    """
+
+    def __init__(self, k: int, input_size: int, node_size: int, num_nodes: int, num_edge_types: int,
+                 num_layers: int, output_size: int, generator: torch.Generator | None = None):
+        super().__init__()
+        self.k, self.nodes, self.types, self.node_size = k, num_nodes, num_edge_types, node_size
+        self.input = Ensemble(k, input_size, (), node_size, generator)
+        _rlkit_init(self.input.weights[0][0].T, self.input.biases[0][0, 0], False, generator)  # a hidden layer
+        for j in range(1, k):
+            _rlkit_init(self.input.weights[0][j].T, self.input.biases[0][j, 0], False, generator)
+        w = torch.empty(num_layers, k, num_edge_types, node_size, node_size)
+        b = torch.empty(num_layers, k, num_edge_types, node_size)
+        for index in torch.cartesian_prod(torch.arange(num_layers), torch.arange(k), torch.arange(num_edge_types)):
+            l, j, e = index.tolist()
+            _rlkit_init(w[l, j, e].T, b[l, j, e], False, generator)
+        self.edge_weights, self.edge_biases = nn.Parameter(w), nn.Parameter(b)
+        self.output = Ensemble(k, node_size, (), output_size, generator)
+
+    def params(self) -> list[torch.Tensor]:
+        return [self.input.weights[0], self.input.biases[0], self.edge_weights, self.edge_biases,
+                self.output.weights[0], self.output.biases[0]]
+
+    def frozen_params(self) -> list[torch.Tensor]:
+        """Detached parameters: a pass through them gives input gradients but no weight gradients."""
+        return [p.detach() for p in self.params()]
+
+    def forward(self, x: torch.Tensor, structures: torch.Tensor, params: list[torch.Tensor] | None = None) -> torch.Tensor:
+        in_w, in_b, edge_w, edge_b, out_w, out_b = self.params() if params is None else params
+        t, b, _ = x.shape
+        k, n, h_size = self.k, self.nodes, self.node_size
+        h = F.relu(torch.baddbmm(in_b, x.reshape(1, t * b, -1).expand(k, -1, -1), in_w))  # (k, T·B, H)
+        h = h.reshape(k * t, b, 1, h_size).expand(-1, -1, n, -1).reshape(k * t, b, n * h_size)
+        onehot = F.one_hot(structures.reshape(t, n, n), self.types).to(x.dtype)  # [t, source, target, type]
+        for w, bias in zip(edge_w, edge_b):
+            blocks = torch.einsum("tije,kehg->ktihjg", onehot, w).reshape(k * t, n * h_size, n * h_size) / n
+            node_bias = torch.einsum("tije,keg->ktjg", onehot, bias).reshape(k * t, 1, n * h_size) / n
+            h = F.relu(torch.baddbmm(node_bias, h, blocks))
+        pooled = h.reshape(k, t * b, n, h_size).mean(dim=2)
+        return torch.baddbmm(out_b, pooled, out_w).reshape(k, t, b, -1)
+
+
+def tanh_gaussian(out: torch.Tensor, action_size: int, deterministic: bool, generator: torch.Generator | None):
+    """rlkit's tanh-Gaussian head on a (n, 2·action_size) output: (action, mean, log_std, log_prob, pre_tanh)."""
+    mean, log_std = out[:, :action_size], out[:, action_size:]
+    log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    if deterministic:
+        pre_tanh = mean
+    else:
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        pre_tanh = mean + log_std.exp() * noise
+    action = torch.tanh(pre_tanh)
+    log_prob = None
+    if not deterministic:
+        normal_log_prob = -0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)
+        log_prob = (normal_log_prob - torch.log(1 - action.pow(2) + TANH_EPS)).sum(dim=1, keepdim=True)
+    return action, mean, log_std, log_prob, pre_tanh
+
+
+def product_of_categoricals(logits: torch.Tensor) -> torch.Tensor:
+    """Log-probabilities of the normalised product of per-transition categoricals.
+
+    ``logits`` (tasks, n, edges, types) -> (tasks, edges, types): log p(e) = log Π_t p_t(e) − log Z.
+    With n = 0 transitions it is the uniform categorical.
+    """
+    return torch.log_softmax(torch.log_softmax(logits, dim=-1).sum(dim=1), dim=-1)
+
+
+class GraphEncoder(nn.Module):
+    """p(G|c): PEARL's context-encoder MLP, emitting a categorical over edge types per edge per transition."""
+
+    def __init__(self, input_size: int, hidden_sizes: tuple[int, ...], num_edges: int, num_edge_types: int,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        self.net = Ensemble(1, input_size, hidden_sizes, num_edges * num_edge_types, generator)
+        self.edges, self.types = num_edges, num_edge_types
+
+    def forward(self, context: torch.Tensor) -> torch.Tensor:
+        """Posterior log-probabilities (tasks, edges, types) for context (tasks, n, input_size)."""
+        tasks, n, _ = context.shape
+        logits = self.net(context.reshape(tasks * n, -1))[0].reshape(tasks, n, self.edges, self.types)
+        return product_of_categoricals(logits)

@@ -228,21 +228,26 @@ def _parse(name: str, kind, text: str):
         raise ValueError(f"--set {name}={text}: expected {kind.__name__}") from None
 
 
-def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | None = None) -> PEARLConfig:
-    """The config of ``env_id`` under ``preset``, then ``overrides`` (field name -> text, from --set)."""
+def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | None = None, *,
+                config_cls: type = PEARLConfig, extra_overrides: dict[str, dict] | None = None) -> PEARLConfig:
+    """The config of ``env_id`` under ``preset``, then ``overrides`` (field name -> text, from --set).
+
+    ``config_cls`` and ``extra_overrides`` (per id, applied after oyster's) serve agents built on
+    PEARL's config, such as Modular PEARL.
+    """
     mtbench.env_info(env_id)  # a clear error for an unknown id
     if preset not in PRESETS:
         raise ValueError(f"preset {preset!r} is not one of {sorted(PRESETS)}")
-    values = {**FAMILY_OVERRIDES.get(env_id, {}), **PRESETS[preset]}
+    values = {**FAMILY_OVERRIDES.get(env_id, {}), **(extra_overrides or {}).get(env_id, {}), **PRESETS[preset]}
     if preset == "smoke" or env_id.startswith("mtbench/Point"):
         values["max_path_length"] = min(values.get("max_path_length", 200), mtbench.env_info(env_id).max_episode_steps)
-    kinds = {f.name: f.type for f in fields(PEARLConfig)}
+    kinds = {f.name: f.type for f in fields(config_cls)}
     for name, text in (overrides or {}).items():
         if name not in kinds:
             raise ValueError(f"unknown config field {name!r}; valid fields: {sorted(kinds)}")
         kind = {"int": int, "float": float, "bool": bool, "str": str}[kinds[name]]
         values[name] = _parse(name, kind, text)
-    return PEARLConfig(**values)
+    return config_cls(**values)
 
 
 # ------------------------------------------------------------------------------------------ agent
@@ -331,21 +336,24 @@ class Optimizers:
     policy: torch.optim.Adam
     qf: torch.optim.Adam
     vf: torch.optim.Adam
-    context: torch.optim.Adam
+    context: torch.optim.Adam | None  # None when there is no z encoder (Modular PEARL's minimal variant)
 
     @classmethod
     def create(cls, agent: PEARLAgent, cfg: PEARLConfig) -> Optimizers:
         return cls(torch.optim.Adam(agent.policy.parameters(), lr=cfg.policy_lr),
                    torch.optim.Adam(agent.qf.parameters(), lr=cfg.qf_lr),
                    torch.optim.Adam(agent.vf.parameters(), lr=cfg.vf_lr),
-                   torch.optim.Adam(agent.encoder.parameters(), lr=cfg.context_lr))
+                   None if agent.encoder is None else torch.optim.Adam(agent.encoder.parameters(), lr=cfg.context_lr))
+
+    def _named(self) -> dict:
+        return {name: getattr(self, name) for name in ("policy", "qf", "vf", "context") if getattr(self, name) is not None}
 
     def state_dict(self) -> dict:
-        return {name: getattr(self, name).state_dict() for name in ("policy", "qf", "vf", "context")}
+        return {name: o.state_dict() for name, o in self._named().items()}
 
     def load_state_dict(self, state: dict) -> None:
-        for name in ("policy", "qf", "vf", "context"):
-            getattr(self, name).load_state_dict(state[name])
+        for name, o in self._named().items():
+            o.load_state_dict(state[name])
 
 
 def _autocast(precision: str):
@@ -359,8 +367,9 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
            ) -> dict[str, torch.Tensor]:
     """One PEARL gradient step (oyster's ``_take_step``) on a meta-batch: batch fields (T, B, dim).
 
-    ``structures`` (T, ...) is passed through to the networks: Modular PEARL's graph structures;
-    PEARL has none.
+    ``structures`` is passed through to the networks: Modular PEARL's graph structures (T, edges),
+    or a function of the sampled z (T, latent) giving them, called before any loss (Modular
+    PEARL anneals each task's structure with the step's z); PEARL has none.
     """
     tasks, b, _ = batch["obs"].shape
     flat = {k: v.reshape(tasks * b, -1) for k, v in batch.items()}
@@ -368,6 +377,8 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
         mu, var = agent.encode(context)
     mu, var = mu.float(), var.float()
     z = sample_z(mu, var, generator) if agent.use_ib else mu
+    if callable(structures):
+        structures = structures(z.detach())
     z_rows = z.repeat_interleave(b, dim=0)
     z_fixed = z_rows.detach()
     with _autocast(cfg.precision):
@@ -381,11 +392,13 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
     kl = kl_to_unit_gaussian(mu, var) if agent.use_ib else torch.zeros(())
     qf_loss = bellman_loss(q_pred.float(), flat["rewards"], flat["terminals"], target_v.float(),
                            cfg.reward_scale, cfg.discount)
-    opt.context.zero_grad(set_to_none=True)
     opt.qf.zero_grad(set_to_none=True)
+    if opt.context is not None:
+        opt.context.zero_grad(set_to_none=True)
     (cfg.kl_lambda * kl + qf_loss).backward()
     opt.qf.step()
-    opt.context.step()
+    if opt.context is not None:
+        opt.context.step()
 
     # V and policy, against min Q of the fresh actions under the updated Q (input gradients only).
     with _autocast(cfg.precision):
@@ -456,9 +469,10 @@ class PEARL:
         return torch.stack(out)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, codes: torch.Tensor, deterministic: bool) -> np.ndarray:
+    def act(self, obs: np.ndarray, codes: torch.Tensor, deterministic: bool, structures=None) -> np.ndarray:
         obs = torch.as_tensor(obs, dtype=torch.float32)
-        return self.agent.pi(obs, codes, deterministic=deterministic, generator=self.torch_gen)[0].numpy().astype(np.float64)
+        action = self.agent.pi(obs, codes, structures, deterministic=deterministic, generator=self.torch_gen)[0]
+        return action.numpy().astype(np.float64)
 
     # Collection.
     def _vec_seed(self) -> int:

@@ -1,4 +1,7 @@
-"""Run folders: determinism, resume after SIGKILL, corrupt files, NaN handling, the CLI."""
+"""Run folders: determinism, resume after SIGKILL, corrupt files, NaN handling, the CLI.
+
+Every test that takes the ``algo`` fixture runs for each agent (PEARL and Modular PEARL).
+"""
 
 import csv
 import json
@@ -13,9 +16,11 @@ import numpy as np
 import pytest
 import torch
 
-from baselines import runner
-from baselines.pearl import PEARL, plugin
+from baselines import modular_pearl, pearl, runner
+from baselines.pearl import PEARL
 from mtbench.cli import main
+
+PLUGINS = {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin}
 
 ENV = "mtbench/PointGoal-v0"
 TIME_COLUMNS = {"time_total_s", "time_collect_s", "time_train_s", "time_eval_s"}
@@ -30,16 +35,21 @@ def evals(run_dir):
     return [json.loads(line) for line in (Path(run_dir) / "eval.jsonl").read_text().splitlines()]
 
 
-def smoke(out, iterations=3, seed=0, **extra):
+@pytest.fixture(params=sorted(PLUGINS))
+def algo(request):
+    return request.param
+
+
+def smoke(out, iterations=3, seed=0, algo="pearl", **extra):
     overrides = {"num_iterations": str(iterations), **{k: str(v) for k, v in extra.items()}}
-    return plugin.train(ENV, "smoke", seed, out, overrides)
+    return PLUGINS[algo].train(ENV, "smoke", seed, out, overrides)
 
 
-def test_run_folder_holds_what_design_md_says(tmp_path):
-    run = smoke(tmp_path / "run", iterations=2)
+def test_run_folder_holds_what_design_md_says(tmp_path, algo):
+    run = smoke(tmp_path / "run", iterations=2, algo=algo)
     config = json.loads((run / "config.json").read_text())
     assert {"algo", "env", "seed", "preset", "config", "versions", "git_commit"} <= set(config)
-    assert config["algo"] == "pearl" and config["env"] == ENV and config["config"]["num_iterations"] == 2
+    assert config["algo"] == algo and config["env"] == ENV and config["config"]["num_iterations"] == 2
     assert config["versions"]["torch"] and config["versions"]["mujoco"] == "3.3.0"
     header = list(rows(run)[0].keys())
     for column in ["iteration", "env_steps", "grad_steps", "return_train", "return_test", "return_train_goal",
@@ -51,20 +61,20 @@ def test_run_folder_holds_what_design_md_says(tmp_path):
     assert {line["split"] for line in lines} == {"train", "test"}
     assert all(0.0 <= line["success"] <= 1.0 for line in lines), "goal tasks record their success"
     state = torch.load(run / runner.CHECKPOINT, weights_only=True)
-    assert state["iteration"] == 1 and state["algorithm"] == "pearl"
+    assert state["iteration"] == 1 and state["algorithm"] == algo
 
 
-def test_same_seed_same_progress(tmp_path):
-    a, b = smoke(tmp_path / "a"), smoke(tmp_path / "b")
+def test_same_seed_same_progress(tmp_path, algo):
+    a, b = smoke(tmp_path / "a", algo=algo), smoke(tmp_path / "b", algo=algo)
     assert rows(a) == rows(b)
     assert evals(a) == evals(b)
-    assert rows(smoke(tmp_path / "c", seed=1)) != rows(a)
+    assert rows(smoke(tmp_path / "c", seed=1, algo=algo)) != rows(a)
 
 
-def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path):
-    reference = smoke(tmp_path / "reference", iterations=6)
+def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
+    reference = smoke(tmp_path / "reference", iterations=6, algo=algo)
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "mtbench.cli", "train", "pearl", "--env", ENV, "--preset", "smoke",
+    command = [sys.executable, "-m", "mtbench.cli", "train", algo, "--env", ENV, "--preset", "smoke",
                "--seed", "0", "--out", str(out), "--set", "num_iterations=6"]
     for wait_rows in (2, 4):  # kill twice, at different points
         proc = subprocess.Popen(command if not (out / "config.json").exists() else
@@ -86,6 +96,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path):
 def test_resume_without_a_checkpoint_starts_over(tmp_path):
     out = tmp_path / "run"
     smoke(out, iterations=2)
+    plugin = pearl.plugin
     (out / runner.CHECKPOINT).unlink()
     with open(out / "progress.csv", "a") as f:
         f.write("junk,row\n")
@@ -93,19 +104,19 @@ def test_resume_without_a_checkpoint_starts_over(tmp_path):
     assert [r["iteration"] for r in rows(out)] == ["0", "1"]
 
 
-def test_corrupt_files_are_reported(tmp_path):
+def test_corrupt_files_are_reported(tmp_path, algo):
     out = tmp_path / "run"
-    smoke(out, iterations=2)
+    smoke(out, iterations=2, algo=algo)
     (out / runner.CHECKPOINT).write_bytes(b"not a checkpoint")
     with pytest.raises(runner.RunError, match="corrupt or unreadable"):
-        plugin.resume(out)
+        PLUGINS[algo].resume(out)
     (out / "config.json").write_text("{")
     assert main(["train", "--resume", str(out)]) == 2
     with pytest.raises(runner.RunError, match="already holds a run"):
-        smoke(out)
+        smoke(out, algo=algo)
 
 
-def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, algo):
     original = PEARL.iteration
 
     def poisoned(self, it):
@@ -116,24 +127,24 @@ def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, mon
 
     monkeypatch.setattr(PEARL, "iteration", poisoned)
     with pytest.raises(FloatingPointError, match="non-finite"):
-        smoke(tmp_path / "run", iterations=4)
+        smoke(tmp_path / "run", iterations=4, algo=algo)
     state = runner.load_checkpoint(tmp_path / "run")
     assert state["iteration"] == 1
     assert all(torch.isfinite(v).all() for v in state["state"]["agent"].values())
 
 
-def test_cli_train_and_eval(tmp_path, capsys):
+def test_cli_train_and_eval(tmp_path, capsys, algo):
     out = tmp_path / "cli"
-    assert main(["train", "pearl", "--env", ENV, "--preset", "smoke", "--out", str(out),
+    assert main(["train", algo, "--env", ENV, "--preset", "smoke", "--out", str(out),
                  "--set", "num_iterations=1"]) == 0
     assert main(["eval", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| test | goal |" in printed and (out / "eval_final.jsonl").exists()
-    assert main(["train", "pearl", "--env", ENV, "--out", str(tmp_path / "x"), "--set", "meta_bach=2"]) == 2
+    assert main(["train", algo, "--env", ENV, "--out", str(tmp_path / "x"), "--set", "meta_bach=2"]) == 2
     assert "unknown config field 'meta_bach'" in capsys.readouterr().err
     assert main(["train", "sac", "--env", ENV, "--out", str(tmp_path / "y")]) == 2
-    assert "unknown agent 'sac'; registered agents: ['pearl']" in capsys.readouterr().err
-    assert main(["train", "pearl", "--env", ENV]) == 2
+    assert "unknown agent 'sac'; registered agents: ['modular-pearl', 'pearl']" in capsys.readouterr().err
+    assert main(["train", algo, "--env", ENV]) == 2
     assert "needs --out" in capsys.readouterr().err
 
 
@@ -163,9 +174,11 @@ def test_tensorboard_gets_every_numeric_column_when_installed(tmp_path, monkeypa
     assert ("loss_qf", 1) in logged and ("return_test", 1) in logged and logged[-1] == ("closed", -1)
 
 
-def test_extending_a_finished_run_gives_the_longer_run(tmp_path, capsys):
-    longer = smoke(tmp_path / "longer", iterations=3)
-    extended = smoke(tmp_path / "extended", iterations=2)
+def test_extending_a_finished_run_gives_the_longer_run(tmp_path, capsys, algo):
+    # Modular PEARL's annealing schedule is fixed when a run is made: the longer run gets the same.
+    same_schedule = {"accept_rate_decay": 3e-4 / 0.3} if algo == "modular-pearl" else {}  # 2 iterations' factor
+    longer = smoke(tmp_path / "longer", iterations=3, algo=algo, **same_schedule)
+    extended = smoke(tmp_path / "extended", iterations=2, algo=algo)
     assert main(["train", "--resume", str(extended), "--set", "num_iterations=3"]) == 0
     assert rows(extended) == rows(longer)
     assert evals(extended)[-len(evals(longer)):] == evals(longer)
