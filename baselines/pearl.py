@@ -209,6 +209,17 @@ PRESETS: dict[str, dict] = {
                   num_steps_per_eval=40, max_path_length=20),
 }
 
+# What a preset changes for one family beyond the preset itself. 'fast' on the Wheel family: reward
+# scale 20 and kl_lambda 0.1 (PEARL's default) instead of ant-goal's 5 and 1.0. With ant-goal's
+# values the posterior sat on the prior for most of a fast run (reports/runs/README.md: WheelDir
+# normalised 0.04 at 8.5k steps with kl_lambda 1.0; 0.22 at 30k steps with kl_lambda 0.1); with
+# reward scale 20 the Bellman loss outweighs the KL from the start and WheelDir reached 0.41 by
+# 7k steps (baselines/README.md).
+_FAST_WHEEL = dict(reward_scale=20.0, kl_lambda=0.1)
+PRESET_FAMILY_OVERRIDES: dict[tuple[str, str], dict] = {
+    ("fast", env_id): _FAST_WHEEL for env_id in ("mtbench/WheelDir-v0", "mtbench/WheelGoal-v0", "mtbench/WheelDirGoal-v0")
+}
+
 
 def _parse(name: str, kind, text: str):
     if kind is bool:
@@ -238,7 +249,8 @@ def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | 
     mtbench.env_info(env_id)  # a clear error for an unknown id
     if preset not in PRESETS:
         raise ValueError(f"preset {preset!r} is not one of {sorted(PRESETS)}")
-    values = {**FAMILY_OVERRIDES.get(env_id, {}), **(extra_overrides or {}).get(env_id, {}), **PRESETS[preset]}
+    values = {**FAMILY_OVERRIDES.get(env_id, {}), **(extra_overrides or {}).get(env_id, {}), **PRESETS[preset],
+              **PRESET_FAMILY_OVERRIDES.get((preset, env_id), {})}
     if preset == "smoke" or env_id.startswith("mtbench/Point"):
         values["max_path_length"] = min(values.get("max_path_length", 200), mtbench.env_info(env_id).max_episode_steps)
     kinds = {f.name: f.type for f in fields(config_cls)}
