@@ -326,22 +326,29 @@ class ModularPEARL(PEARL):
 
     @torch.no_grad()
     def posterior_codes(self, contexts: list[dict[str, np.ndarray]], previous: torch.Tensor | None = None) -> torch.Tensor:
-        """z ~ q(z|c) and G annealed with a full chain from ``previous``'s structure, or from G ~ p(G|c)."""
-        out = []
-        for i, context in enumerate(contexts):
-            ctx = {k: torch.as_tensor(v, dtype=torch.float32)[None] for k, v in context.items()}
-            rows = torch.as_tensor(encoder_input(context, self.cfg.use_next_obs_in_context), dtype=torch.float32)[None]
+        """z ~ q(z|c) and G annealed with a full chain from ``previous``'s structure, or from G ~ p(G|c).
+
+        Contexts of equal length are encoded and annealed together, in one batched pass per step.
+        """
+        out: list = [None] * len(contexts)
+        for group in pearl.same_length_groups(contexts):
+            ctx = {k: torch.as_tensor(np.stack([contexts[i][k] for i in group]), dtype=torch.float32)
+                   for k in contexts[group[0]]}
+            rows = torch.as_tensor(np.stack([encoder_input(contexts[i], self.cfg.use_next_obs_in_context) for i in group]),
+                                   dtype=torch.float32)
             mu, var = self.agent.encode(rows)
             z = pearl.sample_z(mu, var, self.torch_gen) if self.agent.use_ib else mu
             log_p = self.agent.graph_encoder(rows)
             if previous is None:
-                g = torch.multinomial(log_p[0].exp(), 1, generator=self.torch_gen).T
+                g = torch.multinomial(log_p.exp().reshape(-1, self.cfg.num_edge_types), 1,
+                                      generator=self.torch_gen).reshape(len(group), -1)
             else:
-                g = self._split(previous[i:i + 1])[1]
+                g = self._split(previous[group])[1]
             for tau in self.chain_temperatures():
                 g, _, _ = anneal_step(lambda s: critic_losses(self.agent, self.cfg, ctx, z, s), g, log_p, tau,
                                       self.torch_gen)
-            out.append(self._join(z, g)[0])
+            for i, code in zip(group, self._join(z, g)):
+                out[i] = code
         return torch.stack(out)
 
     def act(self, obs: np.ndarray, codes: torch.Tensor, deterministic: bool) -> np.ndarray:

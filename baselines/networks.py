@@ -169,11 +169,12 @@ class GraphEnsemble(nn.Module):
         k, n, h_size = self.k, self.nodes, self.node_size
         h = F.relu(torch.baddbmm(in_b, x.reshape(1, t * b, -1).expand(k, -1, -1), in_w))  # (k, T·B, H)
         h = h.reshape(k * t, b, 1, h_size).expand(-1, -1, n, -1).reshape(k * t, b, n * h_size)
-        onehot = F.one_hot(structures.reshape(t, n, n), self.types).to(x.dtype)  # [t, source, target, type]
+        types = structures.reshape(-1)  # edge (t, i, j) at t·N² + i·N + j
         for w, bias in zip(edge_w, edge_b):
-            blocks = torch.einsum("tije,kehg->ktihjg", onehot, w).reshape(k * t, n * h_size, n * h_size) / n
-            node_bias = torch.einsum("tije,keg->ktjg", onehot, bias).reshape(k * t, 1, n * h_size) / n
-            h = F.relu(torch.baddbmm(node_bias, h, blocks))
+            # block (i, j) of group t is W_{e_tij}; the 1/N of the mean is the matmul's alpha
+            blocks = w[:, types].reshape(k, t, n, n, h_size, h_size).transpose(3, 4).reshape(k * t, n * h_size, n * h_size)
+            node_bias = bias[:, types].reshape(k, t, n, n, h_size).mean(dim=2).reshape(k * t, 1, n * h_size)
+            h = F.relu(torch.baddbmm(node_bias, h, blocks, alpha=1.0 / n))
         pooled = h.reshape(k, t * b, n, h_size).mean(dim=2)
         return torch.baddbmm(out_b, pooled, out_w).reshape(k, t, b, -1)
 

@@ -318,6 +318,14 @@ def encoder_input(transitions: dict[str, np.ndarray], use_next_obs: bool) -> np.
     return np.concatenate(parts + ([transitions["next_obs"]] if use_next_obs else []), axis=-1)
 
 
+def same_length_groups(contexts: list[dict[str, np.ndarray]]) -> list[list[int]]:
+    """Indices of the contexts grouped by their number of transitions, in order of first appearance."""
+    groups: dict[int, list[int]] = {}
+    for i, context in enumerate(contexts):
+        groups.setdefault(len(context["obs"]), []).append(i)
+    return list(groups.values())
+
+
 def sample_z(mu: torch.Tensor, var: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """z = mu + sqrt(var)·eps (reparameterised, as ``Normal.rsample``)."""
     return mu + var.sqrt() * torch.randn(mu.shape, generator=generator, dtype=mu.dtype)
@@ -472,12 +480,17 @@ class PEARL:
 
     @torch.no_grad()
     def posterior_codes(self, contexts: list[dict[str, np.ndarray]], previous: torch.Tensor | None = None) -> torch.Tensor:
-        """z ~ q(z|c) for each context (a dict of transition arrays); ``previous`` codes are not needed."""
-        out = []
-        for context in contexts:
-            rows = encoder_input(context, self.cfg.use_next_obs_in_context)
-            mu, var = self.agent.encode(torch.as_tensor(rows, dtype=torch.float32)[None])
-            out.append(sample_z(mu, var, self.torch_gen)[0] if self.cfg.use_information_bottleneck else mu[0])
+        """z ~ q(z|c) for each context (a dict of transition arrays); ``previous`` codes are not needed.
+
+        Contexts of equal length are encoded in one pass.
+        """
+        out: list = [None] * len(contexts)
+        for group in same_length_groups(contexts):
+            rows = np.stack([encoder_input(contexts[i], self.cfg.use_next_obs_in_context) for i in group])
+            mu, var = self.agent.encode(torch.as_tensor(rows, dtype=torch.float32))
+            z = sample_z(mu, var, self.torch_gen) if self.cfg.use_information_bottleneck else mu
+            for i, row in zip(group, z):
+                out[i] = row
         return torch.stack(out)
 
     @torch.no_grad()

@@ -68,8 +68,13 @@ def context_of(traj_arrays: Sequence[dict[str, np.ndarray]]) -> dict[str, np.nda
 
 
 def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, trajectories_done: Callable,
-         on_trajectory_end: Callable) -> list[list[Trajectory]]:
-    """Step all sub-envs until ``trajectories_done(i, trajs)`` holds for each; returns the trajectories."""
+         next_codes: Callable) -> list[list[Trajectory]]:
+    """Step all sub-envs until ``trajectories_done(i, trajs)`` holds for each; returns the trajectories.
+
+    The sub-envs whose trajectory ended at the same step and that go on get their next codes from
+    one call, ``next_codes(indices, their finished trajectories, their current codes)``, so the
+    agent infers them in one batched pass.
+    """
     n = len(tasks)
     if n > vec.num_envs:
         raise ValueError(f"{n} tasks for a vector env of {vec.num_envs} sub-envs")
@@ -82,6 +87,7 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
     while any(active):
         actions = agent.act(obs, codes, deterministic)
         next_obs, rewards, terminated, truncated, infos = vec.step(actions)
+        going_on = []
         for i in range(n):
             if not active[i]:
                 continue
@@ -95,8 +101,11 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
                 if trajectories_done(i, finished[i]):
                     active[i] = False
                 else:
-                    codes[i] = on_trajectory_end(i, finished[i], codes[i:i + 1].clone())
-                    current[i] = Trajectory(code=codes[i].clone())
+                    going_on.append(i)
+        if going_on:
+            codes[going_on] = next_codes(going_on, [finished[i] for i in going_on], codes[going_on].clone())
+            for i in going_on:
+                current[i] = Trajectory(code=codes[i].clone())
         obs = next_obs
     return finished
 
@@ -113,12 +122,12 @@ def collect(vec, agent, tasks: Sequence[Task], num_steps: int, seed: int, *, pos
     def done(i, trajs):
         return sum(len(t) for t in trajs) >= num_steps
 
-    def next_code(i, trajs, code):
+    def next_codes(indices, trajs, codes):
         if posterior:
-            return agent.posterior_codes([context_for(i)])[0]
-        return agent.prior_codes(1)[0]
+            return agent.posterior_codes([context_for(i) for i in indices])
+        return agent.prior_codes(len(indices))
 
-    finished = _run(vec, agent, tasks, seed, False, done, next_code)
+    finished = _run(vec, agent, tasks, seed, False, done, next_codes)
     return [[t.arrays() for t in trajs] for trajs in finished]
 
 
@@ -129,10 +138,16 @@ def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_
     def done(i, trajs):
         return len(trajs) >= num_episodes
 
-    def next_code(i, trajs, code):
-        if len(trajs) >= num_exp_traj_eval:
-            return agent.posterior_codes([context_of([t.arrays() for t in trajs])], previous=code)[0]
-        return agent.prior_codes(1)[0]
+    def next_codes(indices, trajs, codes):
+        out = codes.clone()
+        post = [j for j, t in enumerate(trajs) if len(t) >= num_exp_traj_eval]
+        prior = [j for j, t in enumerate(trajs) if len(t) < num_exp_traj_eval]
+        if post:
+            contexts = [context_of([t.arrays() for t in trajs[j]]) for j in post]
+            out[post] = agent.posterior_codes(contexts, previous=codes[post])
+        if prior:
+            out[prior] = agent.prior_codes(len(prior))
+        return out
 
-    finished = _run(vec, agent, tasks, seed, deterministic, done, next_code)
+    finished = _run(vec, agent, tasks, seed, deterministic, done, next_codes)
     return [([t.ret for t in trajs], trajs[-1].success, trajs[-1].code) for trajs in finished]

@@ -40,11 +40,11 @@ def test_evaluate_runs_the_protocol(vec):
     results = sampler.evaluate(vec, agent, tasks, num_episodes=3, num_exp_traj_eval=2, seed=0)
     assert len(results) == 2 and all(len(returns) == 3 for returns, _, _ in results)
     # After episode 1 the prior again, after episode 2 the posterior from both episodes' transitions,
-    # told the code the task ran with so far.
+    # told the code the task ran with so far; both tasks in one call, as their episodes end together.
     assert [len(c["obs"]) for c in agent.contexts] == [40, 40]
     assert {k: v.shape[1] for k, v in agent.contexts[0].items()} == \
         {"obs": 2, "actions": 2, "rewards": 1, "next_obs": 2, "terminals": 1}
-    assert [p.tolist() for p in agent.previous] == [[[0.0]], [[0.0]]]
+    assert [p.tolist() for p in agent.previous] == [[[0.0], [0.0]]]
     for returns, _, final_code in results:
         assert returns[0] == pytest.approx(returns[1]) and returns[2] == pytest.approx(-returns[0])
         assert final_code.tolist() == [1.0]  # the last episode ran on the posterior's code
