@@ -381,8 +381,8 @@ class ModularPEARL(PEARL):
             "anneal_temperature": math.nan if self.tau_train is None else self.tau_train,
             "anneal_accept_worse": s.worse_accepted / s.worse if s.worse else math.nan,
             "anneal_improving": s.improving / s.proposals if s.proposals else math.nan,
-            "structures_changed": float((self.structures != before).any(dim=1).float().mean()),
-            "structure_type_mi": structure_type_mutual_information(types, self.structures.numpy()),
+            "anneal_structures_changed": float((self.structures != before).any(dim=1).float().mean()),
+            "anneal_structure_type_mi": structure_type_mutual_information(types, self.structures.numpy()),
         })
         return out
 
@@ -422,7 +422,7 @@ class ModularPEARL(PEARL):
         graph_loss.backward()
         self.graph_opt.step()
         entropy = -(p * log_p).sum(dim=2).mean()
-        return {**stats, "loss_graph": graph_loss.detach(), "graph_entropy": entropy.detach()}
+        return {**stats, "loss_graph": graph_loss.detach(), "anneal_proposal_entropy": entropy.detach()}
 
     # Evaluation and checkpoints.
     def code_record(self, codes: list[torch.Tensor]) -> dict:
@@ -441,6 +441,6 @@ class ModularPEARL(PEARL):
 
 
 STAT_NAMES = ("loss_qf", "loss_vf", "loss_policy", "loss_kl", "latent_z_mean_abs", "latent_z_var", "loss_graph",
-              "graph_entropy", "anneal_target_rate", "anneal_temperature", "anneal_accept_worse", "anneal_improving",
-              "structures_changed", "structure_type_mi")
+              "anneal_proposal_entropy", "anneal_target_rate", "anneal_temperature", "anneal_accept_worse", "anneal_improving",
+              "anneal_structures_changed", "anneal_structure_type_mi")
 plugin = AgentPlugin("modular-pearl", ModularPEARL, make_config, ModularPEARLConfig, STAT_NAMES)

@@ -175,8 +175,8 @@ def test_agent_trains_anneals_and_reports_its_diagnostics(latent):
     try:
         stats = algo.iteration(0)
         assert stats["anneal_target_rate"] == pytest.approx(0.3)
-        assert 0.0 <= stats["structures_changed"] <= 1.0 and stats["structure_type_mi"] >= 0.0
-        assert 0.0 < stats["graph_entropy"] <= 4 * math.log(2) + 1e-6
+        assert 0.0 <= stats["anneal_structures_changed"] <= 1.0 and stats["anneal_structure_type_mi"] >= 0.0
+        assert 0.0 < stats["anneal_proposal_entropy"] <= 4 * math.log(2) + 1e-6
         assert len(algo.increases) > 0 and math.isfinite(stats["anneal_temperature"])
         assert ("loss_kl" in stats) == latent
         records = algo.evaluate(0)
