@@ -1,4 +1,4 @@
-"""The ``mtbench`` command: list, demo, train, eval (report comes later).
+"""The ``mtbench`` command: list, demo, train, eval, report.
 
 ``mtbench train`` and ``mtbench eval`` find agents through the ``mtbench.agents`` entry-point
 group (``baselines`` registers ``pearl``), so this package never imports an agent's code until
@@ -117,6 +117,20 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    import warnings
+
+    from mtbench.report import SkippedRun, make_report
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SkippedRun)
+        path = make_report(args.run_dirs, args.out, title=args.title)
+    for w in caught:
+        print(f"mtbench report: warning: {w.message}", file=sys.stderr)
+    print(f"report written to {path} (and {path.with_suffix('.html')}, figures in {path.parent / 'figures'})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mtbench", description="Meta-RL task distributions with discrete task types.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -142,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="evaluate a run's last checkpoint with the meta-test protocol")
     p.add_argument("run_dir", metavar="DIR", help="a run folder")
     p.set_defaults(run=_eval)
+    p = sub.add_parser("report", help="figures and tables from run folders")
+    p.add_argument("run_dirs", nargs="+", metavar="DIR", help="run folders, or folders holding them")
+    p.add_argument("-o", "--out", required=True, help="the report folder to write")
+    p.add_argument("--title", default="mtbench report")
+    p.set_defaults(run=_report)
     return parser
 
 

@@ -1,0 +1,229 @@
+"""Run folders to ``report.md``, a self-contained ``report.html`` and ``figures/*.png``.
+
+The document is a list of blocks (heading, paragraph, table, figure) rendered twice, to Markdown
+and to HTML, so both say the same. Everything is sorted and formatted with fixed precision, and
+the bootstraps are seeded: the same runs give the same report.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mtbench.report import figures
+from mtbench.report.runs import RunData, load_runs
+from mtbench.report.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
+
+
+@dataclass
+class Block:
+    kind: str  # "h1", "h2", "p", "table", "figure"
+    text: str = ""
+    header: tuple = ()
+    rows: tuple = ()
+    path: str = ""
+
+
+def group(runs: list[RunData]) -> figures.Groups:
+    out: figures.Groups = {}
+    for run in runs:
+        out.setdefault(run.setting, {}).setdefault(run.label, []).append(run)
+    return out
+
+
+# ---------------------------------------------------------------------------------------- scores
+def score_matrix(runs: list[RunData], task_type: str | None) -> tuple[np.ndarray, bool]:
+    """(seeds, test tasks) final returns at each run's last evaluation; oracle-normalised per task where
+    every run has references. ``task_type`` None takes every test task."""
+    normalised = all(r.references for r in runs)
+    rows = []
+    for run in runs:
+        recs = [r for r in figures.final_records(run) if task_type is None or r["task_type"] == task_type]
+        values = [r["final_return"] for r in recs]
+        if normalised:
+            refs = {t["task_index"]: t for t in run.references["tasks"]}
+            values = [(v - refs[r["task_index"]]["random"]) / (refs[r["task_index"]]["oracle"] - refs[r["task_index"]]["random"])
+                      for v, r in zip(values, recs)]
+        rows.append(values)
+    if len({len(r) for r in rows}) != 1:
+        raise ValueError(f"runs of one agent evaluated different test tasks: {[len(r) for r in rows]}")
+    return np.array(rows, np.float64), normalised
+
+
+def _ci(x: np.ndarray, stat) -> str:
+    lo, hi = stratified_bootstrap_ci(x, stat)
+    return f"{stat(x):.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def final_table(groups: figures.Groups) -> Block:
+    rows = []
+    for setting, by_label in groups.items():
+        for label, runs in by_label.items():
+            for task_type in [None, *runs[0].types()] if len(runs[0].types()) > 1 else [None]:
+                scores, normalised = score_matrix(runs, task_type)
+                raw, _ = score_matrix([_raw(r) for r in runs], task_type)
+                rows.append((setting, label, task_type or "all", str(len(runs)), _ci(scores, iqm), _ci(scores, mean),
+                             f"{raw.mean():.2f}", "yes" if normalised else "no"))
+    return Block("table", header=("setting", "agent", "task type", "seeds", "IQM [95% CI]", "mean [95% CI]",
+                                  "mean raw return", "normalised"), rows=tuple(rows))
+
+
+def _raw(run: RunData) -> RunData:
+    return RunData(run.path, run.algo, run.env, run.seed, run.preset, run.config, run.progress, run.evals, None)
+
+
+def improvement_table(groups: figures.Groups) -> Block | None:
+    rows = []
+    for setting, by_label in groups.items():
+        for a, b in itertools.combinations(sorted(by_label), 2):
+            x, _ = score_matrix(by_label[a], None)
+            y, _ = score_matrix(by_label[b], None)
+            p = probability_of_improvement(x, y)
+            rng = np.random.default_rng(0)
+            boot = []
+            for _ in range(1000):
+                xi = x[rng.integers(0, len(x), (len(x), x.shape[1])), np.arange(x.shape[1])]
+                yi = y[rng.integers(0, len(y), (len(y), y.shape[1])), np.arange(y.shape[1])]
+                boot.append(probability_of_improvement(xi, yi))
+            lo, hi = np.percentile(boot, [2.5, 97.5])
+            rows.append((setting, a, b, f"{p:.3f} [{lo:.3f}, {hi:.3f}]"))
+    if not rows:
+        return None
+    return Block("table", header=("setting", "agent X", "agent Y", "P(X > Y) [95% CI]"), rows=tuple(rows))
+
+
+def cost_table(runs: list[RunData]) -> Block:
+    rows = []
+    for run in runs:
+        train_s = np.nansum(run.column("time_train_s"))
+        grad = run.column("grad_steps")[-1]
+        rows.append((run.setting, run.label, str(run.seed), str(int(run.column("iteration")[-1]) + 1),
+                     f"{run.column('time_total_s')[-1] / 3600:.2f}", f"{int(run.column('env_steps')[-1])}",
+                     f"{int(grad)}", f"{grad / train_s:.1f}" if train_s > 0 else "n/a", run.preset))
+    return Block("table", header=("setting", "agent", "seed", "iterations", "wall time (h)", "env steps",
+                                  "gradient steps", "gradient steps/s (training)", "preset"), rows=tuple(rows))
+
+
+# ------------------------------------------------------------------------------------------ text
+def findings(groups: figures.Groups) -> list[str]:
+    """Plain statements of what the final scores show, including 'did not learn' and 'no difference'."""
+    out = []
+    for setting, by_label in groups.items():
+        for label, runs in by_label.items():
+            scores, normalised = score_matrix(runs, None)
+            lo, hi = stratified_bootstrap_ci(scores, iqm)
+            what = "oracle-normalised IQM" if normalised else "IQM return"
+            verdict = ""
+            if normalised and hi < 0.1:
+                verdict = " It did not learn (below 0.1 of the oracle's margin over random)."
+            interval = f"[{lo:.3f}, {hi:.3f}]" if len(runs) > 1 else "(one seed: no interval)"
+            seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+            out.append(f"{setting}, {label} ({seeds}): final {what} {iqm(scores):.3f} {interval}.{verdict}")
+            types = runs[0].types()
+            if len(types) > 1 and normalised and len(runs) > 1:
+                cis = {t: (iqm(score_matrix(runs, t)[0]), *stratified_bootstrap_ci(score_matrix(runs, t)[0], iqm))
+                       for t in types}
+                best, worst = max(cis, key=lambda t: cis[t][0]), min(cis, key=lambda t: cis[t][0])
+                overlap = cis[worst][2] >= cis[best][1]
+                out.append(f"{setting}, {label}: by type, {best} {cis[best][0]:.3f} against {worst} "
+                           f"{cis[worst][0]:.3f}; the intervals {'overlap (no clear gap)' if overlap else 'do not overlap: ' + best + ' is favoured'}.")
+        labels = sorted(by_label)
+        for a, b in itertools.combinations(labels, 2):
+            if min(len(by_label[a]), len(by_label[b])) < 2:
+                out.append(f"{setting}: {a} against {b}: fewer than two seeds of one of them, no comparison made.")
+                continue
+            x, _ = score_matrix(by_label[a], None)
+            y, _ = score_matrix(by_label[b], None)
+            (xa, xlo, xhi), (ya, ylo, yhi) = ((iqm(m), *stratified_bootstrap_ci(m, iqm)) for m in (x, y))
+            if xlo > yhi or ylo > xhi:
+                winner = a if xa > ya else b
+                out.append(f"{setting}: {winner} is ahead of {b if winner == a else a} (IQM intervals do not overlap).")
+            else:
+                out.append(f"{setting}: no clear difference between {a} and {b} (IQM intervals overlap).")
+    return out
+
+
+# ---------------------------------------------------------------------------------------- render
+def to_markdown(blocks: list[Block]) -> str:
+    lines = []
+    for b in blocks:
+        if b.kind in ("h1", "h2"):
+            lines += [("# " if b.kind == "h1" else "## ") + b.text, ""]
+        elif b.kind == "p":
+            lines += [b.text, ""]
+        elif b.kind == "table":
+            lines.append("| " + " | ".join(b.header) + " |")
+            lines.append("| " + " | ".join("---" for _ in b.header) + " |")
+            lines += ["| " + " | ".join(row) + " |" for row in b.rows]
+            lines.append("")
+        elif b.kind == "figure":
+            lines += [f"![{b.text}]({b.path})", "", f"*{b.text}*", ""]
+    return "\n".join(lines)
+
+
+def to_html(blocks: list[Block], out: Path) -> str:
+    parts = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'><title>mtbench report</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
+             "table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 6px}"
+             "img{max-width:100%}figcaption{font-style:italic;margin-bottom:1.5em}</style></head><body>"]
+    for b in blocks:
+        if b.kind in ("h1", "h2"):
+            parts.append(f"<{b.kind}>{html.escape(b.text)}</{b.kind}>")
+        elif b.kind == "p":
+            parts.append(f"<p>{html.escape(b.text)}</p>")
+        elif b.kind == "table":
+            parts.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in b.header) + "</tr>")
+            parts += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in b.rows]
+            parts.append("</table>")
+        elif b.kind == "figure":
+            data = base64.b64encode((out / b.path).read_bytes()).decode()
+            parts.append(f"<figure><img alt='{html.escape(b.text)}' src='data:image/png;base64,{data}'>"
+                         f"<figcaption>{html.escape(b.text)}</figcaption></figure>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench report") -> Path:
+    """Read the run folders under ``paths`` and write the report into ``out``; returns report.md's path."""
+    runs = load_runs(paths)
+    out = Path(out)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    groups = group(runs)
+    blocks = [Block("h1", title),
+              Block("p", f"{len(runs)} runs in {len(groups)} settings. Final scores are taken at each run's "
+                         "last evaluation, on the meta-test tasks, after the meta-test adaptation protocol; "
+                         "IQM and mean across seeds × test tasks with 95% stratified-bootstrap intervals "
+                         "(rliable's method). A setting is an environment id with its reward mode.")]
+    blocks.append(Block("h2", "Findings"))
+    blocks += [Block("p", text) for text in findings(groups)]
+    blocks += [Block("h2", "Final performance"), final_table(groups)]
+    improvement = improvement_table(groups)
+    if improvement is not None:
+        blocks += [Block("h2", "Probability of improvement"), improvement]
+    for name, fn in (("learning_curves", figures.learning_curves), ("per_type", figures.per_type_curves),
+                     ("train_vs_test", figures.train_vs_test), ("adaptation", figures.adaptation),
+                     ("modular_diagnostics", figures.modular_diagnostics)):
+        caption = fn(groups, out / "figures" / f"{name}.png")
+        if caption is not None:
+            blocks.append(Block("figure", caption, path=f"figures/{name}.png"))
+    blocks += [Block("h2", "Cost"), cost_table(runs)]
+    blocks += [Block("h2", "Runs"),
+               Block("table", header=("folder", "setting", "agent", "seed", "git commit"),
+                     rows=tuple((r.path.name, r.setting, r.label, str(r.seed),
+                                 str(_commit(r))[:10]) for r in runs))]
+    (out / "report.md").write_text(to_markdown(blocks))
+    (out / "report.html").write_text(to_html(blocks, out))
+    return out / "report.md"
+
+
+def _commit(run: RunData) -> str:
+    import json
+    try:
+        return json.loads((run.path / "config.json").read_text()).get("git_commit") or "unknown"
+    except (OSError, ValueError):
+        return "unknown"

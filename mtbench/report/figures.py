@@ -1,0 +1,220 @@
+"""The report's figures, one function each: run groups in, a PNG written, its caption returned."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mtbench.report.runs import RunData  # noqa: E402
+from mtbench.report.stats import mean_band  # noqa: E402
+
+Groups = dict[str, dict[str, list[RunData]]]  # setting -> agent label -> runs (seeds)
+STYLES = ("-", "--", ":", "-.")
+PNG_METADATA = {"Software": None}  # no version strings: the same runs give the same bytes
+
+
+def _colors(groups: Groups) -> dict[str, str]:
+    labels = sorted({label for by_label in groups.values() for label in by_label})
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
+
+
+def _grid(n: int, title: str):
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title)
+    return fig, axes.ravel()
+
+
+def _save(fig, path: Path) -> None:
+    for ax in fig.axes:
+        if ax.get_xlabel() == "environment steps":
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata=PNG_METADATA)
+    plt.close(fig)
+
+
+def type_refs(run: RunData) -> dict[str, tuple[float, float]]:
+    """Per task type, the mean (oracle, random) return over the test tasks of references.json."""
+    if not run.references:
+        return {}
+    out: dict[str, list] = {}
+    for t in run.references.get("tasks", []):
+        out.setdefault(t["task_type"], []).append((t["oracle"], t["random"]))
+    return {k: (float(np.mean([o for o, _ in v])), float(np.mean([r for _, r in v]))) for k, v in out.items()}
+
+
+def normalize(value, oracle: float, random: float):
+    return (np.asarray(value) - random) / (oracle - random)
+
+
+def eval_curve(runs: list[RunData], column: str, per_type_norm: str | None = None):
+    """(env steps, (runs, points) values) at the iterations every run evaluated; normalised where asked."""
+    common = None
+    for run in runs:
+        its = set(run.column("iteration")[np.isfinite(run.column(column))].astype(int).tolist())
+        common = its if common is None else common & its
+    its = sorted(common or [])
+    steps, values = [], []
+    for run in runs:
+        index = {int(i): k for k, i in enumerate(run.column("iteration"))}
+        rows = [index[i] for i in its]
+        v = run.column(column)[rows]
+        if per_type_norm is not None:
+            refs = type_refs(run).get(per_type_norm)
+            v = normalize(v, *refs) if refs else v
+        steps.append(run.column("env_steps")[rows])
+        values.append(v)
+    return np.mean(np.array(steps), axis=0) if steps else np.zeros(0), np.array(values)
+
+
+def _uses_normalized(runs: list[RunData]) -> bool:
+    return all("normalized_test" in r.progress for r in runs)
+
+
+def learning_curves(groups: Groups, path: Path) -> str:
+    colors = _colors(groups)
+    fig, axes = _grid(len(groups), "Meta-test return during meta-training")
+    for ax, (setting, by_label) in zip(axes, groups.items()):
+        all_runs = [r for runs in by_label.values() for r in runs]
+        norm = _uses_normalized(all_runs)
+        for label, runs in by_label.items():
+            x, y = eval_curve(runs, "normalized_test" if norm else "return_test")
+            if len(x) == 0:
+                continue
+            m, lo, hi = mean_band(y)
+            ax.plot(x, m, color=colors[label], label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+            ax.fill_between(x, lo, hi, color=colors[label], alpha=0.2, linewidth=0)
+        ax.set_title(setting)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("oracle-normalised test return" if norm else "test return (per episode)")
+        ax.legend(fontsize=8)
+    _save(fig, path)
+    return ("Mean final-episode return on the meta-test tasks at each evaluation, oracle-normalised "
+            "where the family has an oracle ((R − random)/(oracle − random)); lines are the mean "
+            "across seeds, bands a 95% bootstrap interval of that mean.")
+
+
+def per_type_curves(groups: Groups, path: Path) -> str:
+    colors = _colors(groups)
+    fig, axes = _grid(len(groups), "Meta-test return by task type")
+    for ax, (setting, by_label) in zip(axes, groups.items()):
+        for label, runs in by_label.items():
+            for style, task_type in zip(STYLES, runs[0].types()):
+                has_refs = bool(type_refs(runs[0]))
+                x, y = eval_curve(runs, f"return_test_{task_type}", task_type if has_refs else None)
+                if len(x) == 0:
+                    continue
+                m, lo, hi = mean_band(y)
+                ax.plot(x, m, style, color=colors[label], label=f"{label}: {task_type}")
+                ax.fill_between(x, lo, hi, color=colors[label], alpha=0.12, linewidth=0)
+        has_refs = all(type_refs(r) for runs in by_label.values() for r in runs)
+        ax.set_title(setting)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("oracle-normalised test return" if has_refs else "test return (per episode)")
+        ax.legend(fontsize=8)
+    _save(fig, path)
+    return ("The same curves split by task type (line style), normalised per type with that type's "
+            "oracle and random returns. A gap between types of one agent is the paper's observation "
+            "that PEARL favours some types over others.")
+
+
+def train_vs_test(groups: Groups, path: Path) -> str:
+    colors = _colors(groups)
+    fig, axes = _grid(len(groups), "Meta-train versus meta-test tasks")
+    for ax, (setting, by_label) in zip(axes, groups.items()):
+        for label, runs in by_label.items():
+            for style, split in (("-", "test"), ("--", "train")):
+                x, y = eval_curve(runs, f"return_{split}")
+                if len(x) == 0:
+                    continue
+                m, lo, hi = mean_band(y)
+                ax.plot(x, m, style, color=colors[label], label=f"{label}: {split}")
+                ax.fill_between(x, lo, hi, color=colors[label], alpha=0.12, linewidth=0)
+        ax.set_title(setting)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("return (per episode)")
+        ax.legend(fontsize=8)
+    _save(fig, path)
+    return ("Final-episode return on train tasks (dashed) and test tasks (solid), the same online "
+            "protocol on both; a gap is a generalisation gap.")
+
+
+def final_records(run: RunData, split: str = "test") -> list[dict]:
+    """The evaluation records of the run's last evaluated iteration."""
+    last = max(r["iteration"] for r in run.evals)
+    return sorted((r for r in run.evals if r["iteration"] == last and r["split"] == split), key=lambda r: r["task_index"])
+
+
+def adaptation(groups: Groups, path: Path) -> str:
+    colors = _colors(groups)
+    fig, axes = _grid(len(groups), "Adaptation at meta-test: return per context episode")
+    for ax, (setting, by_label) in zip(axes, groups.items()):
+        for label, runs in by_label.items():
+            for style, task_type in zip(STYLES, runs[0].types()):
+                curves = []
+                for run in runs:
+                    recs = [r for r in final_records(run) if r["task_type"] == task_type]
+                    if recs:
+                        curves.append(np.mean([r["episode_returns"] for r in recs], axis=0))
+                if not curves or len({len(c) for c in curves}) != 1:
+                    continue
+                m, lo, hi = mean_band(np.array(curves))
+                k = np.arange(1, len(m) + 1)
+                ax.plot(k, m, style, marker="o", color=colors[label], label=f"{label}: {task_type}")
+                ax.fill_between(k, lo, hi, color=colors[label], alpha=0.12, linewidth=0)
+        ax.set_title(setting)
+        ax.set_xlabel("episode of the adaptation run")
+        ax.set_ylabel("test return (per episode)")
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+        ax.legend(fontsize=8)
+    _save(fig, path)
+    return ("Return of each episode of the meta-test adaptation run at the last evaluation, mean over "
+            "test tasks of a type; the first episodes explore with the prior, the later ones use the "
+            "posterior from the context gathered so far.")
+
+
+def modular_diagnostics(groups: Groups, path: Path) -> str | None:
+    runs = [(setting, label, r) for setting, by_label in groups.items() for label, rs in by_label.items() for r in rs
+            if "anneal_temperature" in r.progress]
+    if not runs:
+        return None
+    fig, axes = plt.subplots(1, 3, figsize=(15.6, 3.8))
+    fig.suptitle("Modular PEARL's annealing")
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    keys = sorted({(s, lab) for s, lab, _ in runs})
+    color = {k: cycle[i % len(cycle)] for i, k in enumerate(keys)}
+    seen = set()
+    for setting, label, run in runs:
+        it = run.column("iteration")
+        name = f"{label}, {setting}" if (setting, label) not in seen else None
+        seen.add((setting, label))
+        c = color[(setting, label)]
+        axes[0].plot(it, run.column("anneal_temperature"), color=c, label=name, alpha=0.8)
+        axes[1].plot(it, run.column("anneal_accept_worse"), color=c, label=name, alpha=0.8)
+        axes[1].plot(it, run.column("anneal_target_rate"), ":", color=c, alpha=0.8)
+        axes[2].plot(it, run.column("anneal_structure_type_mi"), color=c, label=name, alpha=0.8)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("training temperature τ (loss units)")
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("acceptance rate of worse proposals")
+    axes[2].set_ylabel("I(task type; structure) (nats)")
+    for ax, title in zip(axes, ("Temperature", "Accepted worse proposals (dotted: target)", "Structure separates types")):
+        ax.set_xlabel("iteration")
+        ax.set_title(title)
+        ax.legend(fontsize=8)
+    _save(fig, path)
+    return ("Modular PEARL's training temperature, the rate at which worse proposals were accepted "
+            "against its target (dotted), and the mutual information between a train task's type and "
+            "its persistent structure (log 2 = 0.69 nats means two types fully separated). One line "
+            "per seed.")

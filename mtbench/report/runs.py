@@ -1,0 +1,193 @@
+"""Run folders in (DESIGN.md "Runs"), validated; a truncated or corrupt folder is skipped with a warning."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REQUIRED_CONFIG = ("algo", "env", "seed", "preset", "config")
+REQUIRED_COLUMNS = ("iteration", "env_steps", "grad_steps", "time_total_s", "return_train", "return_test")
+
+
+class ReportError(ValueError):
+    """No report can be made (no valid runs, bad arguments)."""
+
+
+class SkippedRun(UserWarning):
+    """A run folder the report leaves out, and why."""
+
+
+@dataclass
+class RunData:
+    """One run folder: its config, its progress columns (float arrays, NaN where blank) and evaluations."""
+
+    path: Path
+    algo: str
+    env: str
+    seed: int
+    preset: str
+    config: dict
+    progress: dict[str, np.ndarray]
+    evals: list[dict]
+    references: dict | None = None
+    notes: list[str] = field(default_factory=list)
+    variant: str = ""  # the config fields that tell this run's agent from others of its algorithm and setting
+
+    @property
+    def reward_mode(self) -> str:
+        return str(self.config.get("reward_mode", "original"))
+
+    @property
+    def label(self) -> str:
+        """The agent as the report names it: the algorithm and the variant fields that change what it is."""
+        label = self.algo
+        if self.config.get("latent") is False:
+            label += " (no z)"
+        return f"{label} {self.variant}" if self.variant else label
+
+    @property
+    def setting(self) -> str:
+        """The environment as the report groups it: id, and reward mode when not the original."""
+        short = self.env.removeprefix("mtbench/")
+        return short if self.reward_mode == "original" else f"{short} [{self.reward_mode}]"
+
+    def column(self, name: str) -> np.ndarray:
+        return self.progress.get(name, np.full(len(self.progress["iteration"]), np.nan))
+
+    def types(self) -> list[str]:
+        prefix = "return_test_"
+        return sorted(c[len(prefix):] for c in self.progress if c.startswith(prefix))
+
+
+def _float(text: str) -> float:
+    if text is None or text == "":
+        return math.nan
+    return float(text)
+
+
+def _read_progress(path: Path, notes: list[str]) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        header = reader.fieldnames or []
+        missing = [c for c in REQUIRED_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"progress.csv lacks the columns {missing}")
+        rows = list(reader)
+    parsed = []
+    for n, row in enumerate(rows):
+        try:
+            if None in row or any(row[c] is None for c in header):
+                raise ValueError("wrong number of fields")
+            parsed.append({c: _float(row[c]) for c in header})
+        except ValueError as error:
+            if n == len(rows) - 1:  # a last line cut short by a kill: the rows before it stand
+                notes.append(f"progress.csv: dropped its last line, cut short ({error})")
+                break
+            raise ValueError(f"progress.csv row {n + 2} is corrupt: {error}") from None
+    if not parsed:
+        raise ValueError("progress.csv has no rows")
+    return {c: np.array([r[c] for r in parsed], np.float64) for c in header}
+
+
+def _read_evals(path: Path, notes: list[str]) -> list[dict]:
+    if not path.exists():
+        raise ValueError("eval.jsonl is missing")
+    lines = path.read_text().splitlines()
+    out = []
+    for n, line in enumerate(lines):
+        try:
+            record = json.loads(line)
+            for key in ("iteration", "split", "task_index", "task_type", "episode_returns", "final_return"):
+                if key not in record:
+                    raise ValueError(f"no {key!r}")
+        except ValueError as error:
+            if n == len(lines) - 1:
+                notes.append(f"eval.jsonl: dropped its last line, cut short ({error})")
+                break
+            raise ValueError(f"eval.jsonl line {n + 1} is corrupt: {error}") from None
+        out.append(record)
+    return out
+
+
+def load_run(path: str | Path) -> RunData:
+    """One run folder; ValueError saying what is wrong with it."""
+    path = Path(path)
+    config_path = path / "config.json"
+    if not config_path.exists():
+        raise ValueError("no config.json")
+    try:
+        config = json.loads(config_path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"config.json is not JSON ({error})") from None
+    missing = [k for k in REQUIRED_CONFIG if k not in config]
+    if missing:
+        raise ValueError(f"config.json lacks {missing}")
+    if not (path / "progress.csv").exists():
+        raise ValueError("progress.csv is missing")
+    notes: list[str] = []
+    progress = _read_progress(path / "progress.csv", notes)
+    evals = _read_evals(path / "eval.jsonl", notes)
+    if not evals:
+        raise ValueError("eval.jsonl has no evaluations")
+    references = None
+    if (path / "references.json").exists():
+        try:
+            references = json.loads((path / "references.json").read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"references.json is not JSON ({error})") from None
+    return RunData(path, str(config["algo"]), str(config["env"]), int(config["seed"]), str(config["preset"]),
+                   dict(config["config"]), progress, evals, references, notes)
+
+
+def find_run_dirs(paths: list[str | Path]) -> list[Path]:
+    """Each path is a run folder (it has config.json) or a folder searched for run folders."""
+    found: set[Path] = set()
+    for p in map(Path, paths):
+        if not p.is_dir():
+            raise ReportError(f"{p} is not a directory")
+        if (p / "config.json").exists():
+            found.add(p)
+        else:
+            found.update(c.parent for c in p.rglob("config.json"))
+    return sorted(found)
+
+
+def load_runs(paths: list[str | Path]) -> list[RunData]:
+    """Every valid run under ``paths``, sorted by (setting, label, seed); the others skipped with a warning."""
+    runs = []
+    for run_dir in find_run_dirs(paths):
+        try:
+            run = load_run(run_dir)
+        except (ValueError, OSError) as error:
+            warnings.warn(f"skipping run folder {run_dir}: {error}", SkippedRun, stacklevel=2)
+            continue
+        for note in run.notes:
+            warnings.warn(f"run folder {run_dir}: {note}", SkippedRun, stacklevel=2)
+        runs.append(run)
+    if not runs:
+        raise ReportError(f"no valid run folders under {[str(p) for p in paths]}")
+    _name_variants(runs)
+    return sorted(runs, key=lambda r: (r.setting, r.label, r.seed, str(r.path)))
+
+
+# Config fields that do not change what is learned.
+NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent"}
+
+
+def _name_variants(runs: list[RunData]) -> None:
+    """Runs of one algorithm and setting whose configs differ are different agents: name them by the
+    fields that differ (seeds of one agent share every field)."""
+    by_key: dict[tuple, list[RunData]] = {}
+    for run in runs:
+        by_key.setdefault((run.setting, run.algo, run.config.get("latent")), []).append(run)
+    for group in by_key.values():
+        fields = sorted({k for r in group for k in r.config} - NOT_VARIANT)
+        varying = [k for k in fields if len({repr(r.config.get(k)) for r in group}) > 1]
+        for run in group:
+            run.variant = " ".join(f"{k}={run.config.get(k)}" for k in varying)

@@ -1,0 +1,130 @@
+"""The report generator on a small fixture of hand-written run folders."""
+
+import csv
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from mtbench.cli import main
+from mtbench.report import ReportError, SkippedRun, load_runs, make_report
+from mtbench.report.build import findings, group, score_matrix
+
+TYPES = ("dir", "goal")
+TEST_TASKS = 4  # task i has type TYPES[i % 2]
+
+
+def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False):
+    """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower)."""
+    run = root / name
+    run.mkdir(parents=True)
+    cfg = {"reward_mode": "balanced", "kl_lambda": 0.1, **(config or {})}
+    (run / "config.json").write_text(json.dumps({"algo": algo, "env": "mtbench/WheelDirGoal-v0", "seed": seed,
+                                                 "preset": "fast", "config": cfg, "git_commit": "abc"}))
+    refs = {"tasks": [{"task_index": i, "task_type": TYPES[i % 2], "oracle": 100.0, "random": 0.0}
+                      for i in range(TEST_TASKS)], "oracle": 100.0, "random": 0.0}
+    (run / "references.json").write_text(json.dumps(refs))
+    rng = np.random.default_rng(seed)
+    columns = ["iteration", "env_steps", "grad_steps", "time_total_s", "time_collect_s", "time_train_s",
+               "time_eval_s", "return_train", "return_test", "return_train_dir", "return_train_goal",
+               "return_test_dir", "return_test_goal", "normalized_test", "loss_qf"]
+    if anneal:
+        columns += ["anneal_temperature", "anneal_accept_worse", "anneal_target_rate", "anneal_structure_type_mi"]
+    lines = []
+    with open(run / "progress.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        for it in range(iterations):
+            frac = (it + 1) / iterations
+            finals = {i: 100 * (level * frac - (goal_gap if i % 2 else 0.0)) + rng.normal() for i in range(TEST_TASKS)}
+            for i, r in finals.items():
+                lines.append({"iteration": it, "split": "test", "task_index": i, "task_type": TYPES[i % 2],
+                              "episode_returns": [r / 2, r], "final_return": r,
+                              **({"structure": [[i % 2, 0, 0, 1]]} if anneal else {})})
+            test = float(np.mean(list(finals.values())))
+            by_type = {t: float(np.mean([r for i, r in finals.items() if TYPES[i % 2] == t])) for t in TYPES}
+            row = {"iteration": it, "env_steps": 1000 * (it + 1), "grad_steps": 500 * (it + 1),
+                   "time_total_s": 30.0 * (it + 1), "time_collect_s": 1.0, "time_train_s": 25.0, "time_eval_s": 4.0,
+                   "return_train": test + 5, "return_test": test, "return_train_dir": by_type["dir"] + 5,
+                   "return_train_goal": by_type["goal"] + 5, "return_test_dir": by_type["dir"],
+                   "return_test_goal": by_type["goal"], "normalized_test": test / 100, "loss_qf": 1.0}
+            if anneal:
+                row.update(anneal_temperature=0.1 / (it + 1), anneal_accept_worse=0.3 / (it + 1),
+                           anneal_target_rate=0.3 / (it + 1), anneal_structure_type_mi=0.1 * it)
+            writer.writerow(row)
+    (run / "eval.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    return run
+
+
+@pytest.fixture
+def runs(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(3):
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.6, goal_gap=0.4)
+        write_run(root, f"mpearl-s{seed}", algo="modular-pearl", seed=seed, level=0.2, anneal=True)
+    return root
+
+
+def test_report_has_its_tables_figures_and_is_deterministic(runs, tmp_path):
+    a = make_report([runs], tmp_path / "a")
+    b = make_report([runs], tmp_path / "b")
+    text = a.read_text()
+    assert text == b.read_text()
+    for name in ("learning_curves", "per_type", "train_vs_test", "adaptation", "modular_diagnostics"):
+        png = (tmp_path / "a" / "figures" / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and png == (tmp_path / "b" / "figures" / f"{name}.png").read_bytes()
+        assert f"figures/{name}.png" in text
+    html = (tmp_path / "a" / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 5 and "<table>" in html
+    assert "| WheelDirGoal-v0 [balanced] | pearl | goal | 3 |" in text
+    assert "P(X > Y)" in text and "gradient steps/s" in text
+
+
+def test_scores_are_normalised_per_task_and_findings_state_the_gaps(runs):
+    groups = group(load_runs([runs]))
+    pearl = groups["WheelDirGoal-v0 [balanced]"]["pearl"]
+    scores, normalised = score_matrix(pearl, None)
+    assert normalised and scores.shape == (3, TEST_TASKS)
+    np.testing.assert_allclose(scores[:, 0::2].mean(), 0.6, atol=0.02)  # dir at 0.6
+    np.testing.assert_allclose(scores[:, 1::2].mean(), 0.2, atol=0.02)  # goal 0.4 lower
+    text = " ".join(findings(groups))
+    assert "pearl: by type, dir" in text and "dir is favoured" in text
+    assert "[balanced]: pearl is ahead of modular-pearl" in text
+
+
+def test_runs_of_different_configs_are_different_agents(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "a", config={"kl_lambda": 0.1})
+    write_run(root, "b", config={"kl_lambda": 1.0})
+    write_run(root, "c", seed=1, config={"kl_lambda": 1.0})
+    labels = sorted({r.label for r in load_runs([root])})
+    assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+
+
+def test_truncated_and_corrupt_runs_are_skipped_with_a_warning_naming_them(runs, tmp_path):
+    (runs / "pearl-s1" / "config.json").write_text("{")
+    (runs / "pearl-s2" / "progress.csv").unlink()
+    with open(runs / "mpearl-s0" / "progress.csv", "a") as f:
+        f.write("4,5000,2")  # a last line cut short by a kill: dropped, the run kept
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        loaded = load_runs([runs])
+    messages = [str(w.message) for w in caught if issubclass(w.category, SkippedRun)]
+    assert any("pearl-s1" in m and "config.json is not JSON" in m for m in messages)
+    assert any("pearl-s2" in m and "progress.csv is missing" in m for m in messages)
+    assert any("mpearl-s0" in m and "cut short" in m for m in messages)
+    assert len(loaded) == 4
+
+
+def test_no_valid_runs_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ReportError, match="no valid run folders"):
+        make_report([tmp_path / "empty"], tmp_path / "out")
+    assert main(["report", str(tmp_path / "nope"), "-o", str(tmp_path / "out")]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+
+
+def test_cli_report(runs, tmp_path, capsys):
+    assert main(["report", str(runs), "-o", str(tmp_path / "rep")]) == 0
+    assert "report written to" in capsys.readouterr().out and (tmp_path / "rep" / "report.html").exists()
