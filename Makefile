@@ -13,8 +13,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[dev,baselines]"
 	touch $(STAMP)
 
+# The main job: the oracle/random table, then short PEARL and Modular PEARL runs on Wheel-Dir-Goal
+# (balanced reward, `demo` preset, one after the other with both cores each) and their report.
+# About 10 minutes on 2 cores. runs/demo is remade each time.
+DEMO := runs/demo
+DEMO_ENV := --env mtbench/WheelDirGoal-v0 --preset demo --seed 0 --set reward_mode=balanced
 demo: $(STAMP)
 	$(BIN)/mtbench demo
+	rm -rf $(DEMO)
+	OMP_WAIT_POLICY=PASSIVE $(BIN)/mtbench train pearl $(DEMO_ENV) --out $(DEMO)/pearl
+	OMP_WAIT_POLICY=PASSIVE $(BIN)/mtbench train modular-pearl $(DEMO_ENV) --out $(DEMO)/modular-pearl
+	$(BIN)/mtbench report $(DEMO)/pearl $(DEMO)/modular-pearl -o $(DEMO)/report --title "make demo: PEARL and Modular PEARL on Wheel-Dir-Goal"
 
 test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q

@@ -203,6 +203,10 @@ PRESETS: dict[str, dict] = {
     "fast": dict(num_iterations=60, num_initial_steps=400, num_train_steps_per_itr=500, meta_batch=8,
                  batch_size=128, embedding_batch_size=64, embedding_mini_batch_size=64, net_size=128,
                  num_evals=1, eval_every=2, num_threads=1),
+    # make demo's preset: the smallest that still draws learning curves, a few minutes per run.
+    "demo": dict(num_iterations=20, num_initial_steps=200, num_train_steps_per_itr=300, meta_batch=8,
+                 batch_size=64, embedding_batch_size=64, embedding_mini_batch_size=64, net_size=64,
+                 encoder_size=64, num_evals=1, eval_every=2, num_threads=2),
     "smoke": dict(num_iterations=2, num_initial_steps=40, num_tasks_sample=2, num_steps_prior=20,
                   num_extra_rl_steps_posterior=20, num_train_steps_per_itr=3, meta_batch=2, batch_size=16,
                   embedding_batch_size=8, embedding_mini_batch_size=8, num_evals=1, net_size=32, encoder_size=32,
@@ -217,7 +221,8 @@ PRESETS: dict[str, dict] = {
 # 7k steps (baselines/README.md).
 _FAST_WHEEL = dict(reward_scale=20.0, kl_lambda=0.1)
 PRESET_FAMILY_OVERRIDES: dict[tuple[str, str], dict] = {
-    ("fast", env_id): _FAST_WHEEL for env_id in ("mtbench/WheelDir-v0", "mtbench/WheelGoal-v0", "mtbench/WheelDirGoal-v0")
+    (preset, env_id): _FAST_WHEEL for preset in ("fast", "demo")
+    for env_id in ("mtbench/WheelDir-v0", "mtbench/WheelGoal-v0", "mtbench/WheelDirGoal-v0")
 }
 
 

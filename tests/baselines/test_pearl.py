@@ -35,7 +35,7 @@ def test_set_overrides_and_their_errors():
         make_config("mtbench/PointDir-v0", "quick")
     with pytest.raises(ValueError, match="unknown mtbench id"):
         make_config("mtbench/Nope-v0")
-    assert set(PRESETS) == {"paper", "fast", "smoke"}
+    assert set(PRESETS) == {"paper", "fast", "demo", "smoke"}
 
 
 def test_losses_are_zero_where_they_must_be():
