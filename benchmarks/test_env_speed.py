@@ -18,7 +18,7 @@ from benchmarks.speed import interleaved_rates
 
 STEPS = 4000
 TARGETS = {"mtbench/WheelDirGoal-v0": 0.75, "mtbench/AntDirGoal-v0": 0.9, "mtbench/AntDir-v0": 0.9,
-           "mtbench/HalfCheetahVel-v0": 0.85}
+           "mtbench/HalfCheetahVel-v0": 0.85, "mtbench/PusherBlocks-v0": 0.85}
 
 
 def env_and_physics(env_id):

@@ -42,7 +42,8 @@ class MujocoEnv(TaskEnv):
     """A :class:`TaskEnv` on a MuJoCo model.
 
     Args:
-        model_file: an MJCF file name in ``mtbench/assets``.
+        model_file: an MJCF file name in ``mtbench/assets``, or a compiled ``mujoco.MjModel``
+            (for models built with ``mujoco.MjSpec``).
         frame_skip: physics steps per env step.
         task_distribution, reward_mode, render_mode: see :class:`TaskEnv`.
         width, height: rendered image size in pixels.
@@ -52,10 +53,13 @@ class MujocoEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 20}
 
-    def __init__(self, model_file: str, frame_skip: int, *, task_distribution: TaskDistribution,
+    def __init__(self, model_file: str | mujoco.MjModel, frame_skip: int, *, task_distribution: TaskDistribution,
                  reward_mode: str, render_mode: str | None = None, width: int = 480, height: int = 480,
                  camera: str | int = -1, shadows: bool = False):
-        self.model = mujoco.MjModel.from_xml_path(asset_path(model_file))
+        if isinstance(model_file, mujoco.MjModel):
+            self.model = model_file
+        else:
+            self.model = mujoco.MjModel.from_xml_path(asset_path(model_file))
         self.data = mujoco.MjData(self.model)
         self.frame_skip = int(frame_skip)
         if self.frame_skip < 1:

@@ -65,6 +65,12 @@ _ENVS: tuple[EnvInfo, ...] = tuple(
               {"HalfCheetahVel": ("vel",), "HalfCheetahForwardBackward": ("forward", "backward")},
               obs_dim=20, act_dim=6, steps=200, body="MuJoCo HalfCheetah (PEARL)", has_oracle=False,
               doing={"vel": "run at a target velocity", "forward": "run forward", "backward": "run backward"})
+    + _family("pusher", "mtbench.tasks.pusher:PusherEnv",
+              {"PusherBlocks": ("to-goal", "from-goal", "to-block", "from-block"), "PusherToGoal": ("to-goal",),
+               "PusherGoalTypes": ("to-goal", "from-goal")},
+              obs_dim=18, act_dim=3, steps=100, body="planar pusher, 3 blocks (MuJoCo, MAESN)",
+              doing={"to-goal": "push the block to a goal", "from-goal": "push the block away from a goal",
+                     "to-block": "push the block to another block", "from-block": "push the block away from another"})
 )
 _BY_ID = {info.id: info for info in _ENVS}
 

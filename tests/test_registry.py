@@ -135,8 +135,9 @@ def test_bad_input_gets_clear_errors(env_id, make_env):
         env.step(env.action_space.sample())
     env.reset(seed=0)
     shape = env.action_space.shape
-    with pytest.raises(ValueError, match=rf"action has shape \(3,\), expected {re.escape(str(shape))}"):
-        env.step(np.zeros(3))
+    wrong = shape[0] + 1
+    with pytest.raises(ValueError, match=rf"action has shape \({wrong},\), expected {re.escape(str(shape))}"):
+        env.step(np.zeros(wrong))
     for bad in (np.nan, np.inf, -np.inf):
         action = np.zeros(shape)
         action[0] = bad
