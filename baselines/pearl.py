@@ -194,6 +194,11 @@ FAMILY_OVERRIDES: dict[str, dict] = {
     "mtbench/PointGoal-v0": _POINT,
     "mtbench/PointDirGoal-v0": _POINT,
 }
+# Families oyster never had: episodes of the env's own length, and oyster's 3 episodes per
+# meta-test adaptation run (num_steps_per_eval = 3 × max_path_length).
+_PUSHER = dict(max_path_length=100, num_steps_per_eval=300)
+FAMILY_OVERRIDES.update({env_id: _PUSHER for env_id in
+                         ("mtbench/PusherBlocks-v0", "mtbench/PusherToGoal-v0", "mtbench/PusherGoalTypes-v0")})
 
 # Presets, applied after the family overrides. 'fast' is chosen so that a Wheel or Point run ends
 # within an hour on 2 CPU cores and still learns (evidence: baselines/README.md); 'smoke' runs in

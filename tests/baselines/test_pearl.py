@@ -118,3 +118,12 @@ def test_collection_follows_oysters_protocol():
             assert algo.replay[i].size == cfg.num_initial_steps + cfg.num_steps_prior + cfg.num_extra_rl_steps_posterior
     finally:
         algo.close()
+
+
+@pytest.mark.parametrize("preset", ["paper", "fast", "demo"])
+def test_every_id_gets_episodes_no_longer_than_its_own(preset):
+    import mtbench
+    for info in mtbench.list_envs():
+        cfg = make_config(info.id, preset)
+        assert cfg.max_path_length <= info.max_episode_steps, info.id
+        assert cfg.num_steps_per_eval // cfg.max_path_length == 3, info.id  # oyster's 3 adaptation episodes
