@@ -1,4 +1,4 @@
-"""The ``mtbench`` command: list, demo, train, eval, report.
+"""The ``mtbench`` command: list, demo, train, eval, report, sweep.
 
 ``mtbench train`` and ``mtbench eval`` find agents through the ``mtbench.agents`` entry-point
 group (``baselines`` registers ``pearl``), so this package never imports an agent's code until
@@ -58,6 +58,28 @@ def load_agent(name: str):
         hint = "" if found else " (install the baselines extra: pip install -e '.[baselines]')"
         raise ValueError(f"unknown agent {name!r}; registered agents: {sorted(found)}{hint}")
     return found[name].load()
+
+
+def registered_agents() -> dict:
+    """Every agent plugin of the ``mtbench.agents`` entry-point group, by name."""
+    return {ep.name: ep.load() for ep in importlib.metadata.entry_points(group=AGENT_GROUP)}
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from mtbench.sweep import sweep
+
+    runs = sweep(args.spec, args.out, engine=args.engine, workers=args.workers, retry_failed=args.retry_failed,
+                 address=args.address)
+    counts = {s: sum(r.status == s for r in runs) for s in ("finished", "failed")}
+    print(f"{len(runs)} runs in {args.out}: {counts['finished']} finished, {counts['failed']} failed "
+          f"(index: {Path(args.out) / 'sweep.json'})")
+    for run in runs:
+        if run.status == "failed":
+            print(f"  failed: {run.name}: {run.error}", file=sys.stderr)
+    if counts["failed"]:
+        print("rerun with --retry-failed to try the failed runs again", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _overrides(pairs: list[str] | None) -> dict[str, str]:
@@ -161,6 +183,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--out", required=True, help="the report folder to write")
     p.add_argument("--title", default="mtbench report")
     p.set_defaults(run=_report)
+    p = sub.add_parser("sweep", help="a grid of runs × seeds from a TOML spec (mtbench/sweep.py)")
+    p.add_argument("spec", metavar="SPEC.toml")
+    p.add_argument("-o", "--out", required=True, help="the sweep folder (one run folder per run, and sweep.json)")
+    p.add_argument("--engine", default="local", help="local (default) or ray")
+    p.add_argument("--workers", type=int, help="parallel runs (default: cores / threads per run)")
+    p.add_argument("--address", help="a Ray cluster to join (--engine ray)")
+    p.add_argument("--retry-failed", action="store_true", help="run the failed runs again")
+    p.set_defaults(run=_sweep)
     return parser
 
 

@@ -1,0 +1,111 @@
+"""mtbench sweep: grids of ordinary run folders, idempotent, resumable, with clear spec errors."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from baselines import pearl
+from mtbench.cli import main
+from mtbench.sweep import SweepError, load_spec, sweep
+
+TIME_COLUMNS = {"time_total_s", "time_collect_s", "time_train_s", "time_eval_s"}
+SPEC = """
+algos = ["pearl"]
+envs = ["mtbench/PointGoal-v0"]
+presets = ["smoke"]
+seeds = [0, 1]
+threads = 1
+[set]
+num_iterations = {iterations}
+[grid]
+kl_lambda = [0.1, 1.0]
+"""
+
+
+def rows(run_dir):
+    with open(run_dir / "progress.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in csv.DictReader(f)]
+
+
+@pytest.fixture
+def spec(tmp_path):
+    def write(iterations=2, text=SPEC):
+        path = tmp_path / "spec.toml"
+        path.write_text(text.format(iterations=iterations))
+        return path
+    return write
+
+
+def test_a_sweep_gives_the_runs_train_would_give(spec, tmp_path, capsys):
+    assert main(["sweep", str(spec()), "-o", str(tmp_path / "sw")]) == 0
+    assert "4 runs" in capsys.readouterr().out
+    index = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    names = sorted(r["name"] for r in index["runs"])
+    assert names == [f"pearl-PointGoal-smoke-kl_lambda={kl}-s{s}" for kl in ("0.1", "1.0") for s in (0, 1)]
+    assert {r["status"] for r in index["runs"]} == {"finished"}
+    for kl, seed in (("0.1", 0), ("1.0", 1)):
+        direct = pearl.plugin.train("mtbench/PointGoal-v0", "smoke", seed, tmp_path / f"direct-{kl}-{seed}",
+                                    {"num_iterations": "2", "kl_lambda": kl, "num_threads": "1"})
+        assert rows(tmp_path / "sw" / f"pearl-PointGoal-smoke-kl_lambda={kl}-s{seed}") == rows(direct)
+    assert main(["report", str(tmp_path / "sw"), "-o", str(tmp_path / "report")]) == 0
+
+
+def test_killed_sweep_completes_without_redoing_finished_runs(spec, tmp_path):
+    path, out = spec(iterations=3), tmp_path / "sw"
+    proc = subprocess.Popen([sys.executable, "-m", "mtbench.cli", "sweep", str(path), "-o", str(out), "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    first = out / "pearl-PointGoal-smoke-kl_lambda=0.1-s0" / "checkpoints" / "last.pt"
+    second = out / "pearl-PointGoal-smoke-kl_lambda=0.1-s1" / "progress.csv"
+    while time.time() < deadline and not second.exists():
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its running train
+    proc.wait()
+    assert first.exists()
+    finished_at = (first.parent.parent / "progress.csv").stat().st_mtime_ns
+    runs = sweep(path, out, progress=False)
+    assert [r.status for r in runs] == ["finished"] * 4
+    assert (first.parent.parent / "progress.csv").stat().st_mtime_ns == finished_at, "a finished run was redone"
+    assert [int(r["iteration"]) for r in rows(second.parent)] == [0, 1, 2]
+
+
+def test_failed_runs_are_reported_and_retried_only_when_asked(spec, tmp_path, capsys):
+    path, out = spec(), tmp_path / "sw"
+    broken = out / "pearl-PointGoal-smoke-kl_lambda=1.0-s1"
+    broken.mkdir(parents=True)
+    (broken / "config.json").write_text("{")  # resuming it fails
+    assert main(["sweep", str(path), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "failed: pearl-PointGoal-smoke-kl_lambda=1.0-s1" in err and "--retry-failed" in err
+    (broken / "config.json").unlink()  # fixed by hand
+    runs = sweep(path, out, progress=False)
+    assert [r.status for r in runs].count("failed") == 1, "not retried without --retry-failed"
+    runs = sweep(path, out, retry_failed=True, progress=False)
+    assert [r.status for r in runs] == ["finished"] * 4
+
+
+@pytest.mark.parametrize("text, message", [
+    ('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\nseed = 1\n', r"unknown key\(s\) \['seed'\]"),
+    ('algos = ["sac"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\n', r"unknown algorithm 'sac'.*registered agents"),
+    ('algos = ["pearl"]\nenvs = ["mtbench/Nope-v0"]\nseeds = [0]\n', r"unknown mtbench id 'mtbench/Nope-v0'"),
+    ('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\n[grid]\nkl_lamda = [0.1]\n',
+     r"unknown config field 'kl_lamda'"),
+    ('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\n[set]\nmeta_batch = "four"\n',
+     r"--set meta_batch=four: expected int"),
+    ('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = ["zero"]\n', r"'seeds' holds 'zero'; expected int"),
+    ('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\n', r"the spec needs 'seeds'"),
+    ('algos = ["pearl"\n', r"is not valid TOML"),
+])
+def test_bad_specs_get_clear_errors(tmp_path, text, message, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SweepError, match=message):
+        load_spec(path, {"pearl": pearl.plugin})
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out")]) == 2
+    assert "mtbench: error:" in capsys.readouterr().err
