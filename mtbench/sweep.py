@@ -23,7 +23,10 @@ retrying them only with ``--retry-failed``; nothing finished is recomputed.
 The local engine (the default) runs each run as a ``mtbench train`` subprocess in a pool sized to
 the machine (cores ÷ threads per run), with ``OMP_NUM_THREADS`` and ``OMP_WAIT_POLICY=PASSIVE`` set
 per run so that runs do not fight over cores (two-thread OpenMP updates collapse sixfold when
-another process holds a core and the threads spin).
+another process holds a core and the threads spin). The Ray engine (``--engine ray``, the
+``ray`` extra) makes each run a Ray Tune trial with ``threads`` CPUs, locally or on a cluster
+(``--address``), retrying a trial whose worker died; the retry resumes the run's folder
+(:func:`run_ray`).
 """
 
 from __future__ import annotations
@@ -195,8 +198,6 @@ def sweep(spec_path: str | Path, out: str | Path, *, engine: str = "local", work
     """Run (or complete) the sweep; returns its runs with their final status."""
     if engine not in ("local", "ray"):
         raise SweepError(f"engine {engine!r} is not one of ['local', 'ray']")
-    if engine == "ray":
-        raise SweepError("the Ray engine is not available yet; use --engine local")
     if agents is None:
         from mtbench.cli import registered_agents
         agents = registered_agents()
@@ -221,16 +222,16 @@ def sweep(spec_path: str | Path, out: str | Path, *, engine: str = "local", work
         workers = max(1, (os.cpu_count() or 1) // threads)
     if workers < 1:
         raise SweepError(f"--workers must be at least 1, got {workers}")
+    if engine == "ray":
+        outcomes = run_ray(todo, out, threads, workers, address)
+        for run in todo:
+            _settle(run, out, *outcomes[run.name])
+        _write_index(out, spec_path, runs)
+        return runs
     bar = _bar(len(runs), sum(r.status == "finished" for r in runs), progress)
 
     def work(run: RunSpec) -> RunSpec:
-        code, stderr = run_local(run, out, threads)
-        if code == 0 and run_state(out / run.name) == "finished":
-            run.status, run.error = "finished", None
-        else:
-            run.status = "failed"
-            lines = [line for line in stderr.strip().splitlines() if line.strip()]
-            run.error = lines[-1] if lines else f"exit code {code}"
+        _settle(run, out, *run_local(run, out, threads))
         return run
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
@@ -241,6 +242,71 @@ def sweep(spec_path: str | Path, out: str | Path, *, engine: str = "local", work
     if bar is not None:
         bar.close()
     return runs
+
+
+def _settle(run: RunSpec, out: Path, code: int, stderr: str) -> None:
+    """The run's status from its folder and its process's exit: finished, or failed with the error."""
+    if code == 0 and run_state(out / run.name) == "finished":
+        run.status, run.error = "finished", None
+    else:
+        run.status = "failed"
+        lines = [line for line in stderr.strip().splitlines() if line.strip()]
+        run.error = lines[-1] if lines else f"exit code {code}"
+
+
+# --------------------------------------------------------------------------------------- Ray engine
+MAX_FAILURES = 2  # retries of a Ray trial whose worker died or whose run failed
+
+
+def _ray_trial(config: dict) -> dict:
+    """A Ray Tune trial: one run, resumed from its folder's last checkpoint when a retry finds one."""
+    run = RunSpec(**config["run"])
+    code, stderr = run_local(run, Path(config["out"]), int(config["threads"]))
+    if code != 0:  # let Tune retry it (the retry resumes the folder)
+        raise RuntimeError(f"{run.name}: mtbench train exited with {code}: {stderr.strip().splitlines()[-1:]}")
+    return {"returncode": code}
+
+
+def run_ray(runs: list[RunSpec], out: Path, threads: int, workers: int, address: str | None) -> dict[str, tuple[int, str]]:
+    """Every run as a Ray Tune trial with ``threads`` CPUs; (exit code, error) per run name.
+
+    Without ``address`` Ray starts locally with ``workers × threads`` CPUs; with it, the sweep joins
+    that cluster (``ray start --head`` on one machine, ``ray start --address=HEAD:6379`` on the
+    others). ``out`` must then be on storage every node sees under the same path: the runs write
+    their folders there, as with the local engine. A trial whose worker dies is retried up to
+    ``MAX_FAILURES`` times, and a retry resumes the run from its last checkpoint.
+    """
+    try:
+        import ray
+        from ray import tune
+    except ImportError:
+        raise SweepError("the Ray engine needs the ray extra: pip install -e '.[ray]'") from None
+    if not runs:
+        return {}
+    out = out.resolve()
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        trainable = tune.with_resources(_ray_trial, {"cpu": threads})
+        space = {"run": tune.grid_search([asdict(r) for r in runs]), "out": str(out), "threads": threads}
+        tuner = tune.Tuner(trainable, param_space=space,
+                           tune_config=tune.TuneConfig(max_concurrent_trials=workers, reuse_actors=True),
+                           run_config=tune.RunConfig(name="ray", storage_path=str(out / ".ray"), verbose=0,
+                                                     failure_config=tune.FailureConfig(max_failures=MAX_FAILURES)))
+        results = tuner.fit()
+        outcomes = {}
+        for result in results:
+            name = result.config["run"]["name"]
+            outcomes[name] = (0, "") if result.error is None else (1, str(result.error).strip().splitlines()[-1])
+        return outcomes
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _bar(total: int, initial: int, enabled: bool):

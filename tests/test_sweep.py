@@ -109,3 +109,16 @@ def test_bad_specs_get_clear_errors(tmp_path, text, message, capsys):
         load_spec(path, {"pearl": pearl.plugin})
     assert main(["sweep", str(path), "-o", str(tmp_path / "out")]) == 2
     assert "mtbench: error:" in capsys.readouterr().err
+
+
+def test_the_ray_engine_gives_the_same_run_folders(spec, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "sw"
+    runs = sweep(spec(), out, engine="ray", workers=2, progress=False)
+    assert [r.status for r in runs] == ["finished"] * 4
+    for run in runs:
+        direct = pearl.plugin.train("mtbench/PointGoal-v0", "smoke", run.seed, tmp_path / f"direct-{run.name}",
+                                    dict(run.overrides))
+        assert rows(out / run.name) == rows(direct)
+    again = sweep(spec(), out, engine="ray", workers=2, progress=False)  # nothing left to do
+    assert [r.status for r in again] == ["finished"] * 4
