@@ -19,7 +19,8 @@ evaluation protocol, checkpoints and run folders. What this module adds, piece b
   p(G|c); accept if the critic loss on the context does not get worse, else with probability
   exp((L_current − L_proposed)/τ). The critic loss is PEARL's Bellman loss of the twin Q against
   the target V, both under the structure, on the context's transitions with the task's z. The
-  current and proposed structures of all tasks are evaluated in one batched pass.
+  current and proposed structures of all tasks are evaluated in one batched pass (skipping the
+  tasks whose redrawn type is the edge's own, which change nothing whatever is accepted).
 - **Meta-training** (Algorithm 1): a persistent structure per train task (uniform at the start)
   and a persistent training temperature. In every gradient step each meta-batch task first takes
   one annealing step on its persistent structure at τ_train, with the z sampled for that step;
@@ -200,12 +201,15 @@ class ModularPEARLAgent(torch.nn.Module):
 
 # ------------------------------------------------------------------------------------- annealing
 def critic_losses(agent: ModularPEARLAgent, cfg: ModularPEARLConfig, context: dict[str, torch.Tensor],
-                  z: torch.Tensor, structures: torch.Tensor) -> torch.Tensor:
+                  z: torch.Tensor, structures: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
     """L_critic(c, z, G) for S candidate structures of each of T tasks in one pass: (S, T).
 
-    ``context`` fields (T, n, dim), ``z`` (T, latent), ``structures`` (S, T, edges). The loss is
-    PEARL's Bellman loss (summed over the twin Q heads, mean over the context's transitions).
+    ``context`` fields (T, n, dim), ``z`` (T, latent), ``structures`` (S, T, edges); with ``rows``,
+    only those tasks' context and z (structures then (S, len(rows), edges)). The loss is PEARL's
+    Bellman loss (summed over the twin Q heads, mean over the context's transitions).
     """
+    if rows is not None:
+        context, z = {k: v[rows] for k, v in context.items()}, z[rows]
     s, t, _ = structures.shape
     n = context["obs"].shape[1]
     flat = {k: v.reshape(1, t * n, -1).expand(s, -1, -1).reshape(s * t * n, -1) for k, v in context.items()}
@@ -230,14 +234,16 @@ class AnnealStats:
             setattr(self, name, getattr(self, name) + getattr(other, name))
 
 
-def anneal_step(loss: Callable[[torch.Tensor], torch.Tensor], current: torch.Tensor, log_p: torch.Tensor, tau: float,
-                generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, AnnealStats]:
+def anneal_step(loss: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], current: torch.Tensor, log_p: torch.Tensor,
+                tau: float, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, AnnealStats]:
     """One Sim-Anneal step (Algorithm 3) for each of T tasks at once.
 
-    ``loss`` maps structures (2, T, edges) to losses (2, T) in one pass (:func:`critic_losses`);
-    ``current`` (T, edges) long; ``log_p`` (T, edges, types) the proposal distribution p(G|c);
-    ``tau`` >= 0 (0: accept only proposals that do not make the loss worse). Returns the new
-    structures, the loss increases of the worse proposals, and counts.
+    ``loss(structures, rows)`` maps structures (2, R, edges) of the tasks ``rows`` (R indices into
+    the T) to losses (2, R) in one pass (:func:`critic_losses`); ``current`` (T, edges) long;
+    ``log_p`` (T, edges, types) the proposal distribution p(G|c); ``tau`` >= 0 (0: accept only
+    proposals that do not make the loss worse). A proposal that redraws an edge's own type leaves
+    the structure as it is whatever the acceptance, so only the tasks whose proposal changes it are
+    evaluated. Returns the new structures, the loss increases of the worse proposals, and counts.
     """
     t, edges = current.shape
     rows = torch.arange(t)
@@ -245,13 +251,16 @@ def anneal_step(loss: Callable[[torch.Tensor], torch.Tensor], current: torch.Ten
     new_type = torch.multinomial(log_p[rows, edge].detach().float().exp(), 1, generator=generator)[:, 0]
     proposed = current.clone()
     proposed[rows, edge] = new_type
-    losses = loss(torch.stack([current, proposed]))
-    delta = losses[1] - losses[0]  # L_proposed - L_current
     u = torch.rand(t, generator=generator)
+    changed = new_type != current[rows, edge]
+    delta = torch.zeros(t)
+    moved = changed.nonzero()[:, 0]
+    if len(moved):
+        losses = loss(torch.stack([current[moved], proposed[moved]]), moved)
+        delta[moved] = losses[1] - losses[0]  # L_proposed - L_current
     worse = delta > 0
     accept_worse = u < torch.exp(-delta / tau) if tau > 0 else torch.zeros(t, dtype=torch.bool)
     accept = ~worse | accept_worse
-    changed = new_type != current[rows, edge]
     stats = AnnealStats(proposals=int(changed.sum()), improving=int((changed & ~worse).sum()),
                         worse=int((changed & worse).sum()), worse_accepted=int((changed & worse & accept_worse).sum()))
     return torch.where(accept[:, None], proposed, current), delta[changed & worse], stats
@@ -345,8 +354,8 @@ class ModularPEARL(PEARL):
             else:
                 g = self._split(previous[group])[1]
             for tau in self.chain_temperatures():
-                g, _, _ = anneal_step(lambda s: critic_losses(self.agent, self.cfg, ctx, z, s), g, log_p, tau,
-                                      self.torch_gen)
+                g, _, _ = anneal_step(lambda s, rows: critic_losses(self.agent, self.cfg, ctx, z, s, rows), g, log_p,
+                                      tau, self.torch_gen)
             for i, code in zip(group, self._join(z, g)):
                 out[i] = code
         return torch.stack(out)
@@ -400,7 +409,7 @@ class ModularPEARL(PEARL):
             tau = 0.0 if self.tau_train is None else self.tau_train
             sel = first.nonzero()[:, 0]
             sub = {k: v[sel] for k, v in context.items()}
-            new, increases, stats = anneal_step(lambda s: critic_losses(self.agent, cfg, sub, z[sel], s),
+            new, increases, stats = anneal_step(lambda s, rows: critic_losses(self.agent, cfg, sub, z[sel], s, rows),
                                                 self.structures[index[sel]], log_p[sel], tau, self.torch_gen)
             self.structures[index[sel]] = new
             self._stats.add(stats)

@@ -77,7 +77,7 @@ def test_product_of_categoricals_equals_a_direct_computation():
 
 def synthetic_loss(table):
     """A loss that is table[structure as a binary number] for every task."""
-    def loss(structures):
+    def loss(structures, rows=None):
         weights = 2 ** torch.arange(structures.shape[-1] - 1, -1, -1)
         return table[(structures * weights).sum(-1)]
     return loss
@@ -131,11 +131,11 @@ def test_annealing_and_training_recover_each_tasks_structure():
     structures = torch.randint(types, (len(kinds), 1), generator=gen)
     uniform = torch.full((len(kinds), 1, types), -math.log(types))
 
-    def loss(candidates):
+    def loss(candidates, rows):
         s, t, _ = candidates.shape
         with torch.no_grad():
-            pred = student(x.repeat(s, 1, 1), candidates.reshape(s * t, 1))[0]
-        return ((pred - y.repeat(s, 1, 1)) ** 2).mean(dim=(1, 2)).reshape(s, t)
+            pred = student(x[rows].repeat(s, 1, 1), candidates.reshape(s * t, 1))[0]
+        return ((pred - y[rows].repeat(s, 1, 1)) ** 2).mean(dim=(1, 2)).reshape(s, t)
 
     steps = 1200  # recovered from 10 of 10 seeds with this schedule (8 of 10 with 600 steps from 0.05)
     for step in range(steps):
