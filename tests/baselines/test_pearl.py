@@ -31,7 +31,7 @@ def test_set_overrides_and_their_errors():
         make_config("mtbench/PointDir-v0", "fast", {"meta_batch": "0"})
     with pytest.raises(ValueError, match=r"precision 'fp8' is not one of \('fp32', 'bf16'\)"):
         make_config("mtbench/PointDir-v0", "fast", {"precision": "fp8"})
-    with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['fast', 'paper', 'smoke'\]"):
+    with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['demo', 'fast', 'paper', 'smoke'\]"):
         make_config("mtbench/PointDir-v0", "quick")
     with pytest.raises(ValueError, match="unknown mtbench id"):
         make_config("mtbench/Nope-v0")
