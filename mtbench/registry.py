@@ -72,6 +72,13 @@ _ENVS: tuple[EnvInfo, ...] = tuple(
               doing={"to-goal": "push the block to a goal", "from-goal": "push the block away from a goal",
                      "to-block": "push the block to another block", "from-block": "push the block away from another"})
 )
+_ENVS += tuple(
+    EnvInfo(id=f"{NAMESPACE}/DMC{body.capitalize()}-v0", family="dmc", entry_point="mtbench.tasks.dmc:DMCEnv",
+            types=types, obs_dim=obs, act_dim=act, max_episode_steps=1000,
+            description=f"dm-control {body}: {', '.join(types)}", kwargs={"body": body, "types": types},
+            has_oracle=False, vector_entry_point="mtbench.vector:dmc")
+    for body, types, obs, act in (("walker", ("stand", "walk", "run"), 24, 6), ("cheetah", ("forward", "backward"), 17, 6),
+                                  ("hopper", ("stand", "hop"), 15, 4)))
 _BY_ID = {info.id: info for info in _ENVS}
 
 
