@@ -45,5 +45,5 @@ def test_oracle_follows_task_switches(make_env):
 
 def test_a_family_without_an_oracle_gets_a_clear_error():
     env = gym.make("CartPole-v1")
-    with pytest.raises(ValueError, match=r"CartPoleEnv has no scripted oracle; families with one: \['point', 'wheel'\]"):
+    with pytest.raises(ValueError, match=r"CartPoleEnv has no scripted oracle; families with one: \['point', 'pusher', 'wheel'\]"):
         mtbench.oracle_policy(env)
