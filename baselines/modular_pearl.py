@@ -354,8 +354,8 @@ class ModularPEARL(PEARL):
             else:
                 g = self._split(previous[group])[1]
             for tau in self.chain_temperatures():
-                g, _, _ = anneal_step(lambda s, rows: critic_losses(self.agent, self.cfg, ctx, z, s, rows), g, log_p,
-                                      tau, self.torch_gen)
+                g, _, _ = anneal_step(lambda s, rows, ctx=ctx, z=z: critic_losses(self.agent, self.cfg, ctx, z, s, rows),
+                                      g, log_p, tau, self.torch_gen)
             for i, code in zip(group, self._join(z, g)):
                 out[i] = code
         return torch.stack(out)

@@ -150,8 +150,8 @@ class GraphEnsemble(nn.Module):
         w = torch.empty(num_layers, k, num_edge_types, node_size, node_size)
         b = torch.empty(num_layers, k, num_edge_types, node_size)
         for index in torch.cartesian_prod(torch.arange(num_layers), torch.arange(k), torch.arange(num_edge_types)):
-            l, j, e = index.tolist()
-            _rlkit_init(w[l, j, e].T, b[l, j, e], False, generator)
+            layer, j, e = index.tolist()
+            _rlkit_init(w[layer, j, e].T, b[layer, j, e], False, generator)
         self.edge_weights, self.edge_biases = nn.Parameter(w), nn.Parameter(b)
         self.output = Ensemble(k, node_size, (), output_size, generator)
 

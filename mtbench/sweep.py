@@ -235,7 +235,7 @@ def sweep(spec_path: str | Path, out: str | Path, *, engine: str = "local", work
         return run
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        for run in pool.map(work, todo):
+        for _ in pool.map(work, todo):
             _write_index(out, spec_path, runs)
             if bar is not None:
                 bar.update(1)
