@@ -56,6 +56,8 @@ def score_matrix(runs: list[RunData], task_type: str | None) -> tuple[np.ndarray
 
 
 def _ci(x: np.ndarray, stat) -> str:
+    if len(x) < 2:  # one seed: resampling seeds has nothing to vary
+        return f"{stat(x):.3f} (one seed)"
     lo, hi = stratified_bootstrap_ci(x, stat)
     return f"{stat(x):.3f} [{lo:.3f}, {hi:.3f}]"
 
@@ -125,6 +127,9 @@ def findings(groups: figures.Groups) -> list[str]:
             seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
             out.append(f"{setting}, {label} ({seeds}): final {what} {iqm(scores):.3f} {interval}.{verdict}")
             types = runs[0].types()
+            if len(types) > 1 and normalised and len(runs) == 1:
+                by_type = ", ".join(f"{t} {iqm(score_matrix(runs, t)[0]):.3f}" for t in types)
+                out.append(f"{setting}, {label}: by type, {by_type} (one seed: no interval, no claim of a gap).")
             if len(types) > 1 and normalised and len(runs) > 1:
                 cis = {t: (iqm(score_matrix(runs, t)[0]), *stratified_bootstrap_ci(score_matrix(runs, t)[0], iqm))
                        for t in types}
@@ -133,9 +138,11 @@ def findings(groups: figures.Groups) -> list[str]:
                 out.append(f"{setting}, {label}: by type, {best} {cis[best][0]:.3f} against {worst} "
                            f"{cis[worst][0]:.3f}; the intervals {'overlap (no clear gap)' if overlap else 'do not overlap: ' + best + ' is favoured'}.")
         labels = sorted(by_label)
+        single = [label for label in labels if len(by_label[label]) < 2]
+        if len(labels) > 1 and single:
+            out.append(f"{setting}: no comparisons involving {', '.join(single)}: fewer than two seeds.")
         for a, b in itertools.combinations(labels, 2):
-            if min(len(by_label[a]), len(by_label[b])) < 2:
-                out.append(f"{setting}: {a} against {b}: fewer than two seeds of one of them, no comparison made.")
+            if a in single or b in single:
                 continue
             x, _ = score_matrix(by_label[a], None)
             y, _ = score_matrix(by_label[b], None)
