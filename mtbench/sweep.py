@@ -11,6 +11,9 @@ The spec (TOML, read with the standard library's ``tomllib``)::
     [set]                                  # FIELD = VALUE for every run (as --set)
     reward_mode = "balanced"
 
+    [set.modular-pearl]                    # FIELD = VALUE for one algorithm's runs only
+    latent = false
+
     [grid]                                 # FIELD = [VALUES]: one run per combination
     kl_lambda = [0.1, 1.0]
 
@@ -133,17 +136,23 @@ def load_spec(path: str | Path, agents: dict) -> list[RunSpec]:
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise SweepError(f"[grid] {key} must be a non-empty list of values, got {values!r}")
-    fixed_text = {k: _as_text(k, v) for k, v in fixed.items()}
+    # [set.ALGO] tables hold fields for one algorithm only (Modular PEARL's latent, say).
+    per_algo = {k: v for k, v in fixed.items() if isinstance(v, dict)}
+    for name, table in per_algo.items():
+        if name not in algos:
+            raise SweepError(f"[set.{name}] names no algorithm of 'algos' {algos}")
+    fixed_text = {k: _as_text(k, v) for k, v in fixed.items() if k not in per_algo}
     keys = sorted(grid)
     points = [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))] if keys else [{}]
     runs = []
     for algo, env_id, preset, point in itertools.product(algos, envs, presets, points):
-        overrides = {**fixed_text, **{k: _as_text(k, v) for k, v in point.items()}, "num_threads": str(threads)}
+        own = {k: _as_text(k, v) for k, v in per_algo.get(algo, {}).items()}
+        overrides = {**fixed_text, **own, **{k: _as_text(k, v) for k, v in point.items()}, "num_threads": str(threads)}
         try:  # every field and value checked before anything runs
             agents[algo].make_config(env_id, preset, overrides)
         except ValueError as error:
             raise SweepError(f"{algo} on {env_id} ({preset}): {error}") from None
-        label = "-".join(f"{k}={_as_text(k, point[k])}" for k in keys)
+        label = "-".join([f"{k}={v}" for k, v in sorted(own.items())] + [f"{k}={_as_text(k, point[k])}" for k in keys])
         stem = _slug("-".join(filter(None, [algo, env_id.removeprefix("mtbench/").removesuffix("-v0"), preset, label])))
         for seed in seeds:
             runs.append(RunSpec(f"{stem}-s{seed}", algo, env_id, preset, int(seed), overrides))

@@ -90,6 +90,20 @@ def test_failed_runs_are_reported_and_retried_only_when_asked(spec, tmp_path, ca
     assert [r.status for r in runs] == ["finished"] * 4
 
 
+def test_per_algorithm_fields_reach_only_that_algorithms_runs(tmp_path):
+    path = tmp_path / "spec.toml"
+    path.write_text('algos = ["pearl", "modular-pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\n'
+                    '[set]\nkl_lambda = 0.5\n[set.modular-pearl]\nlatent = false\n')
+    from baselines import modular_pearl
+    runs = load_spec(path, {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin})
+    assert [(r.name, r.overrides) for r in runs] == [
+        ("pearl-PointGoal-fast-s0", {"kl_lambda": "0.5", "num_threads": "1"}),
+        ("modular-pearl-PointGoal-fast-latent=false-s0", {"kl_lambda": "0.5", "latent": "false", "num_threads": "1"})]
+    path.write_text('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\n[set.modular-pearl]\nlatent = false\n')
+    with pytest.raises(SweepError, match=r"\[set.modular-pearl\] names no algorithm of 'algos' \['pearl'\]"):
+        load_spec(path, {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin})
+
+
 @pytest.mark.parametrize("text, message", [
     ('algos = ["pearl"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\nseed = 1\n', r"unknown key\(s\) \['seed'\]"),
     ('algos = ["sac"]\nenvs = ["mtbench/PointGoal-v0"]\nseeds = [0]\n', r"unknown algorithm 'sac'.*registered agents"),
