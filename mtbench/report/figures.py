@@ -82,6 +82,22 @@ def _uses_normalized(runs: list[RunData]) -> bool:
     return all("normalized_test" in r.progress for r in runs)
 
 
+def _plot_band(ax, x, curves, color: str, label: str, style: str = "-", alpha: float = 0.12) -> None:
+    """The mean across runs of (runs, points) ``curves`` with its 95% band; nothing when empty."""
+    if len(x) == 0:
+        return
+    m, lo, hi = mean_band(curves)
+    ax.plot(x, m, style, color=color, label=label)
+    ax.fill_between(x, lo, hi, color=color, alpha=alpha, linewidth=0)
+
+
+def _label_axes(ax, setting: str, ylabel: str, xlabel: str = "environment steps") -> None:
+    ax.set_title(setting)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8)
+
+
 def learning_curves(groups: Groups, path: Path) -> str:
     colors = _colors(groups)
     fig, axes = _grid(len(groups), "Meta-test return during meta-training")
@@ -90,15 +106,9 @@ def learning_curves(groups: Groups, path: Path) -> str:
         norm = _uses_normalized(all_runs)
         for label, runs in by_label.items():
             x, y = eval_curve(runs, "normalized_test" if norm else "return_test")
-            if len(x) == 0:
-                continue
-            m, lo, hi = mean_band(y)
-            ax.plot(x, m, color=colors[label], label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
-            ax.fill_between(x, lo, hi, color=colors[label], alpha=0.2, linewidth=0)
-        ax.set_title(setting)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("oracle-normalised test return" if norm else "test return (per episode)")
-        ax.legend(fontsize=8)
+            seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+            _plot_band(ax, x, y, colors[label], f"{label} ({seeds})", alpha=0.2)
+        _label_axes(ax, setting, "oracle-normalised test return" if norm else "test return (per episode)")
     _save(fig, path)
     return ("Mean final-episode return on the meta-test tasks at each evaluation, oracle-normalised "
             "where the family has an oracle ((R − random)/(oracle − random)); lines are the mean "
@@ -113,16 +123,9 @@ def per_type_curves(groups: Groups, path: Path) -> str:
             for style, task_type in zip(STYLES, runs[0].types()):
                 has_refs = bool(type_refs(runs[0]))
                 x, y = eval_curve(runs, f"return_test_{task_type}", task_type if has_refs else None)
-                if len(x) == 0:
-                    continue
-                m, lo, hi = mean_band(y)
-                ax.plot(x, m, style, color=colors[label], label=f"{label}: {task_type}")
-                ax.fill_between(x, lo, hi, color=colors[label], alpha=0.12, linewidth=0)
+                _plot_band(ax, x, y, colors[label], f"{label}: {task_type}", style)
         has_refs = all(type_refs(r) for runs in by_label.values() for r in runs)
-        ax.set_title(setting)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("oracle-normalised test return" if has_refs else "test return (per episode)")
-        ax.legend(fontsize=8)
+        _label_axes(ax, setting, "oracle-normalised test return" if has_refs else "test return (per episode)")
     _save(fig, path)
     return ("The same curves split by task type (line style), normalised per type with that type's "
             "oracle and random returns. A gap between types of one agent is the paper's observation "
@@ -136,15 +139,8 @@ def train_vs_test(groups: Groups, path: Path) -> str:
         for label, runs in by_label.items():
             for style, split in (("-", "test"), ("--", "train")):
                 x, y = eval_curve(runs, f"return_{split}")
-                if len(x) == 0:
-                    continue
-                m, lo, hi = mean_band(y)
-                ax.plot(x, m, style, color=colors[label], label=f"{label}: {split}")
-                ax.fill_between(x, lo, hi, color=colors[label], alpha=0.12, linewidth=0)
-        ax.set_title(setting)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("return (per episode)")
-        ax.legend(fontsize=8)
+                _plot_band(ax, x, y, colors[label], f"{label}: {split}", style)
+        _label_axes(ax, setting, "return (per episode)")
     _save(fig, path)
     return ("Final-episode return on train tasks (dashed) and test tasks (solid), the same online "
             "protocol on both; a gap is a generalisation gap.")
