@@ -28,7 +28,8 @@ Deliberate deviations (speed and correctness; none changes the algorithm's mathe
   oyster's per-task protocol exactly.
 - Randomness comes from the run seed: numpy Generators for task and batch sampling, torch
   Generators for z and policy noise; oyster used the global RNGs.
-- Train-task evaluation uses the first ``len(test_tasks)`` train tasks, the same every time
+- Train-task evaluation uses the first ``len(test_tasks)`` train tasks (or ``num_eval_tasks`` of
+  each split, where a preset sets it: Meta-World's 100 test tasks of 500 steps), the same every time
   (oyster drew a fresh random subset, with replacement, at every evaluation), and evaluates them
   with the same online protocol as test tasks. oyster's extra ``AverageTrainReturn`` (posterior
   from replay-buffer context) is not computed.
@@ -89,6 +90,8 @@ class PEARLConfig:
     """Transitions per adaptation run: num_steps_per_eval // max_path_length episodes."""
     num_exp_traj_eval: int = 1
     """Exploration episodes before the posterior is used at meta-test time."""
+    num_eval_tasks: int = 0
+    """Test tasks evaluated (the first ones of the split, balanced over types), and as many train tasks; 0: all (oyster)."""
     batch_size: int = 256
     """Transitions per task in the RL batch."""
     embedding_batch_size: int = 64
@@ -149,7 +152,7 @@ def check_config(cfg: PEARLConfig) -> None:
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
     for name in ["num_initial_steps", "num_steps_prior", "num_steps_posterior", "num_extra_rl_steps_posterior",
-                 "num_exp_traj_eval"]:
+                 "num_exp_traj_eval", "num_eval_tasks"]:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name} must be a non-negative int, got {value!r}")
@@ -199,6 +202,10 @@ FAMILY_OVERRIDES: dict[str, dict] = {
 _PUSHER = dict(max_path_length=100, num_steps_per_eval=300)
 FAMILY_OVERRIDES.update({env_id: _PUSHER for env_id in
                          ("mtbench/PusherBlocks-v0", "mtbench/PusherToGoal-v0", "mtbench/PusherGoalTypes-v0")})
+# Meta-World: garage's PEARL settings for it (latent 7, reward scale 10; its own 500-step episodes).
+_METAWORLD = dict(max_path_length=500, num_steps_per_eval=1500, latent_size=7, reward_scale=10.0)
+FAMILY_OVERRIDES.update({info.id: _METAWORLD for info in mtbench.list_envs("metaworld")})
+FAMILY_OVERRIDES.update({info.id: dict(max_path_length=1000, num_steps_per_eval=3000) for info in mtbench.list_envs("dmc")})
 
 # Presets, applied after the family overrides. 'fast' is chosen so that a Wheel or Point run ends
 # within an hour on 2 CPU cores and still learns (evidence: baselines/README.md); 'smoke' runs in
@@ -229,6 +236,9 @@ PRESET_FAMILY_OVERRIDES: dict[tuple[str, str], dict] = {
     (preset, env_id): _FAST_WHEEL for preset in ("fast", "demo")
     for env_id in ("mtbench/WheelDir-v0", "mtbench/WheelGoal-v0", "mtbench/WheelDirGoal-v0")
 }
+# 'fast' on Meta-World evaluates 10 of its 100 (ML10: 250) test tasks, balanced over types, and as
+# many train tasks: all of them would cost 300k env steps (about 8 minutes here) per evaluation.
+PRESET_FAMILY_OVERRIDES.update({("fast", info.id): dict(num_eval_tasks=10) for info in mtbench.list_envs("metaworld")})
 
 
 def _parse(name: str, kind, text: str):
@@ -465,7 +475,9 @@ class PEARL:
         self.act_dim = probe.action_space.shape[0]
         probe.close()
         self.train_tasks, self.test_tasks = self.dist.train_tasks, self.dist.test_tasks
-        self.eval_train_tasks = self.train_tasks[:len(self.test_tasks)]
+        evaluated = cfg.num_eval_tasks or len(self.test_tasks)
+        self.eval_test_tasks = self.test_tasks[:evaluated]
+        self.eval_train_tasks = self.train_tasks[:len(self.eval_test_tasks)]
         make_vec = dict(max_episode_steps=cfg.max_path_length, **env_kwargs)
         self.collect_vec = gym.make_vec(env_id, num_envs=cfg.num_tasks_sample, **make_vec)
         self.wide_vec = gym.make_vec(env_id, num_envs=max(cfg.num_tasks_sample, 16), **make_vec)
@@ -617,7 +629,7 @@ class PEARL:
     def _evaluate(self, cfg: PEARLConfig) -> list[dict]:
         episodes = cfg.num_steps_per_eval // cfg.max_path_length
         records = []
-        for split, tasks in (("train", self.eval_train_tasks), ("test", self.test_tasks)):
+        for split, tasks in (("train", self.eval_train_tasks), ("test", self.eval_test_tasks)):
             runs: list[list[list[float]]] = [[] for _ in tasks]
             successes: list[list[bool]] = [[] for _ in tasks]
             codes: list[list[torch.Tensor]] = [[] for _ in tasks]

@@ -15,7 +15,7 @@ ends with the same ``progress.csv`` as one that never stopped (wall-time columns
 An algorithm is a class with ``name``, ``__init__(env_id, cfg, seed)``, ``iteration(it) ->
 dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate(it) -> list[dict]``,
 ``state_dict()``, ``load_state_dict()``, ``close()``, ``env_steps``, ``grad_steps``,
-``dist`` (the task distribution) and ``test_tasks``.
+``dist`` (the task distribution) and ``eval_test_tasks`` (the test tasks it evaluates).
 """
 
 from __future__ import annotations
@@ -200,20 +200,25 @@ class Run:
             os.fsync(f.fileno())
 
 
-def _columns(types: tuple[str, ...], has_refs: bool, stat_names: list[str]) -> list[str]:
+def _split_types(dist) -> dict[str, tuple[str, ...]]:
+    """The types each split uses (they differ on Meta-World's ML10 and ML45, whose test types are new)."""
+    return {"train": dist.train_types, "test": dist.test_types}
+
+
+def _columns(types: dict[str, tuple[str, ...]], has_refs: bool, stat_names: list[str]) -> list[str]:
     cols = list(FIXED_COLUMNS)
-    cols += [f"return_train_{t}" for t in types] + [f"return_test_{t}" for t in types]
+    cols += [f"return_train_{t}" for t in types["train"]] + [f"return_test_{t}" for t in types["test"]]
     if has_refs:
         cols.append("normalized_test")
     return cols + stat_names
 
 
-def _summary(records: list[dict], types: tuple[str, ...], refs: dict | None) -> dict[str, float]:
+def _summary(records: list[dict], types: dict[str, tuple[str, ...]], refs: dict | None) -> dict[str, float]:
     row: dict[str, float] = {}
     for split in ("train", "test"):
         finals = [r["final_return"] for r in records if r["split"] == split]
         row[f"return_{split}"] = float(np.mean(finals)) if finals else math.nan
-        for t in types:
+        for t in types[split]:
             typed = [r["final_return"] for r in records if r["split"] == split and r["task_type"] == t]
             row[f"return_{split}_{t}"] = float(np.mean(typed)) if typed else math.nan
     if refs is not None:
@@ -239,10 +244,10 @@ def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str |
         if refs_path.exists():
             refs = json.loads(refs_path.read_text())
         else:
-            refs = reference_returns(env_id, cfg.reward_mode, algo.test_tasks, cfg.max_path_length)
+            refs = reference_returns(env_id, cfg.reward_mode, algo.eval_test_tasks, cfg.max_path_length)
             if refs is not None:
                 refs_path.write_text(json.dumps(refs, indent=2) + "\n")
-        run = Run(run_dir, _columns(algo.dist.types, refs is not None, stat_names))
+        run = Run(run_dir, _columns(_split_types(algo.dist), refs is not None, stat_names))
         start, elapsed = 0, 0.0
         state = load_checkpoint(run_dir) if resume else None
         if state is not None:
@@ -288,7 +293,7 @@ def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, pr
         row = {"iteration": it, "env_steps": algo.env_steps, "grad_steps": algo.grad_steps,
                "time_total_s": round(elapsed, 3), "time_eval_s": round(t_eval, 3), **stats}
         if records:
-            row.update(_summary(records, algo.dist.types, refs))
+            row.update(_summary(records, _split_types(algo.dist), refs))
         for key in ("time_collect_s", "time_train_s"):
             row[key] = round(row[key], 3)
         run.append(row, records)

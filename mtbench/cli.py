@@ -32,7 +32,7 @@ def _list(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from mtbench.rollout import format_rows, oracle_random_rows
 
-    ids = [env_info(env_id).id for env_id in args.env] if args.env else [info.id for info in list_envs()]
+    ids = [env_info(env_id).id for env_id in args.env] if args.env else [info.id for info in list_envs() if info.in_demo]
     if args.tasks < 1:
         raise ValueError(f"--tasks must be at least 1, got {args.tasks}")
     modes = args.reward_mode or list(REWARD_MODES)
@@ -40,7 +40,10 @@ def _demo(args: argparse.Namespace) -> int:
     _list(argparse.Namespace(family=None))
     print(f"\nScripted oracle versus uniform random actions, mean return of one episode on each of the "
           f"first {args.tasks} tasks of each type and split:\n")
-    rows = [row for env_id in ids for mode in modes for row in oracle_random_rows(env_id, mode, args.tasks, args.seed)]
+    # Where both modes are the package's own reward (dm-control, Meta-World), one mode unless asked.
+    rows = [row for env_id in ids for mode in modes
+            if args.reward_mode or env_info(env_id).modes_differ or mode == REWARD_MODES[0]
+            for row in oracle_random_rows(env_id, mode, args.tasks, args.seed)]
     print(format_rows(rows))
     without = sorted({info.family for info in list_envs() if info.id in ids and not info.has_oracle})
     if without:
@@ -160,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--family", help="only this family's ids")
     p.set_defaults(run=_list)
     p = sub.add_parser("demo", help="list the ids and run each family's oracle and a random policy")
-    p.add_argument("--env", action="append", help="an id to run (repeatable; default: all)")
+    p.add_argument("--env", action="append", help="an id to run (repeatable; default: all but Meta-World ML10 and ML45)")
     p.add_argument("--reward-mode", action="append", choices=REWARD_MODES, help="repeatable; default: both")
     p.add_argument("--tasks", type=int, default=3, help="tasks per type and split (default 3)")
     p.add_argument("--seed", type=int, default=0)

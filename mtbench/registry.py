@@ -1,7 +1,8 @@
 """The id table: every registered mtbench id with its metadata, registered with gymnasium once.
 
-Entry points are strings, so ``import mtbench`` imports no family module (and no MuJoCo) until an
-env is made. The metadata here (types, sizes, episode length) is what ``mtbench list`` prints
+Entry points are strings, so ``import mtbench`` imports no MuJoCo, dm-control or Meta-World until
+an env is made (the Meta-World type lists come from ``mtbench.tasks.metaworld``, which imports
+neither at module level). The metadata here (types, sizes, episode length) is what ``mtbench list`` prints
 without building an env; a test checks it against the built env, so it cannot drift.
 """
 
@@ -13,6 +14,7 @@ from typing import Any
 import gymnasium as gym
 
 from mtbench.task_env import REWARD_MODES
+from mtbench.tasks import metaworld as _metaworld
 
 NAMESPACE = "mtbench"
 
@@ -33,6 +35,8 @@ class EnvInfo:
     reward_modes: tuple[str, ...] = REWARD_MODES
     has_oracle: bool = True
     vector_entry_point: str | None = None
+    in_demo: bool = True  # in ``mtbench demo``'s default table (not the full Meta-World benchmarks: minutes each)
+    modes_differ: bool = True  # False where both reward modes are the package's own reward (dm-control, Meta-World)
 
 
 def _family(family: str, entry_point: str, ids: dict[str, tuple[str, ...]], obs_dim: int | dict[str, int],
@@ -76,9 +80,18 @@ _ENVS += tuple(
     EnvInfo(id=f"{NAMESPACE}/DMC{body.capitalize()}-v0", family="dmc", entry_point="mtbench.tasks.dmc:DMCEnv",
             types=types, obs_dim=obs, act_dim=act, max_episode_steps=1000,
             description=f"dm-control {body}: {', '.join(types)}", kwargs={"body": body, "types": types},
-            has_oracle=False, vector_entry_point="mtbench.vector:dmc")
+            has_oracle=False, vector_entry_point="mtbench.vector:dmc", modes_differ=False)
     for body, types, obs, act in (("walker", ("stand", "walk", "run"), 24, 6), ("cheetah", ("forward", "backward"), 17, 6),
                                   ("hopper", ("stand", "hop"), 15, 4)))
+_METAWORLD_ABOUT = {"ML10": "Meta-World ML10 (10 train, 5 new test types)", "ML45": "Meta-World ML45 (45 train, 5 new test types)",
+                    "ReachPush": "Meta-World: reach or push", "DoorDrawer": "Meta-World: open or close a door or a drawer"}
+_ENVS += tuple(
+    EnvInfo(id=f"{NAMESPACE}/MetaWorld{name}-v0", family="metaworld", entry_point="mtbench.tasks.metaworld:MetaWorldEnv",
+            types=_metaworld.benchmark_types(name), obs_dim=_metaworld.OBS_DIM, act_dim=_metaworld.ACT_DIM,
+            max_episode_steps=_metaworld.MAX_EPISODE_STEPS, description=_METAWORLD_ABOUT[name],
+            kwargs={"benchmark": name}, vector_entry_point="mtbench.vector:metaworld", in_demo=name not in _metaworld.FULL,
+            modes_differ=False)
+    for name in _metaworld.BENCHMARKS)
 _BY_ID = {info.id: info for info in _ENVS}
 
 

@@ -55,7 +55,7 @@ def oracle_random_rows(env_id: str, reward_mode: str, tasks_per_type: int = 3, s
             oracle = None
         rows = []
         for split in ("train", "test"):
-            for task_type in dist.types:
+            for task_type in dist.train_types if split == "train" else dist.test_types:
                 tasks: Sequence[Task] = [t for t in dist.tasks(split) if t.type == task_type][:tasks_per_type]
                 rand = [episode_return(env, random_policy(env, seed + i), t, seed + i)[0] for i, t in enumerate(tasks)]
                 orc, succ = None, None

@@ -9,6 +9,10 @@ same tasks in every process.
 Types are assigned round-robin within each split (task ``i`` has type ``types[i % len(types)]``),
 so every prefix of a split is as balanced as it can be: the first ``k`` train tasks of a two-type
 distribution hold ``ceil(k/2)`` and ``floor(k/2)`` tasks of each type.
+
+``train_types`` and ``test_types`` are the types of each split. They equal ``types`` for mtbench's
+own families; Meta-World's ML10 and ML45 (:meth:`TaskDistribution.from_splits`) test on types
+never seen in training, and ``types`` is then every type, the train types first.
 """
 
 from __future__ import annotations
@@ -168,6 +172,8 @@ class TaskDistribution:
         self.name = name
         self._types = {t.name: t for t in types}
         self.types: tuple[str, ...] = tuple(names)
+        self.train_types: tuple[str, ...] = self.types
+        self.test_types: tuple[str, ...] = self.types
         self.seed = _check_count("seed", seed)
         num_train_tasks = _check_count("num_train_tasks", num_train_tasks)
         num_test_tasks = _check_count("num_test_tasks", num_test_tasks)
@@ -184,10 +190,46 @@ class TaskDistribution:
             self.test_tasks = self._draw(num_test_tasks, _generator(self.seed, _SPLIT_KEYS["test"]), "test", avoid=seen)
         self._members = frozenset(self.train_tasks + self.test_tasks)
 
+    @classmethod
+    def from_splits(cls, name: str, types: Sequence[TaskType], train: Sequence[tuple[str, Mapping[str, Any]]],
+                    test: Sequence[tuple[str, Mapping[str, Any]]], *, seed: int = 0) -> TaskDistribution:
+        """A distribution whose splits are given as ``(type, params)`` pairs rather than drawn.
+
+        For benchmarks that make their own tasks (Meta-World's goals come from Meta-World's own
+        seeding). ``types`` holds every type of either split; ``train_types`` and ``test_types`` are
+        the types each split uses, in ``types`` order. :meth:`sample` draws from the train types.
+        """
+        if not types:
+            raise ValueError("a task distribution needs at least one task type")
+        names = [t.name for t in types]
+        if len(set(names)) != len(names):
+            raise ValueError(f"task type names must be unique, got {names}")
+        self = cls.__new__(cls)
+        self.name = name
+        self._types = {t.name: t for t in types}
+        self.types = tuple(names)
+        self.seed = _check_count("seed", seed)
+        self.test_is_train = False
+        splits = {}
+        for split, pairs in (("train", train), ("test", test)):
+            unknown = sorted({t for t, _ in pairs} - set(names))
+            if unknown:
+                raise ValueError(f"{split} tasks of types {unknown} are not among the types {names}")
+            splits[split] = tuple(Task(t, Params(p), i, split, name) for i, (t, p) in enumerate(pairs))
+        self.train_tasks, self.test_tasks = splits["train"], splits["test"]
+        used = {split: {t.type for t in tasks} for split, tasks in splits.items()}
+        self.train_types = tuple(n for n in names if n in used["train"])
+        self.test_types = tuple(n for n in names if n in used["test"])
+        self._members = frozenset(self.train_tasks + self.test_tasks)
+        for task in self._members:
+            self.check(task)
+        return self
+
     def _draw(self, n: int, rng: np.random.Generator, split: str, avoid: frozenset | set = frozenset()) -> tuple[Task, ...]:
         tasks = []
+        types = self.train_types
         for i in range(n):
-            task_type = self._types[self.types[i % len(self.types)]]
+            task_type = self._types[types[i % len(types)]]
             for _ in range(100):
                 params = Params(task_type.sample(rng))
                 if (task_type.name, params) not in avoid:
@@ -199,7 +241,7 @@ class TaskDistribution:
         return tuple(tasks)
 
     def sample(self, n: int, *, seed: int | np.random.Generator) -> tuple[Task, ...]:
-        """``n`` new tasks (split ``"sampled"``), types round-robin, reproducible from ``seed``."""
+        """``n`` new tasks (split ``"sampled"``) of the train types, round-robin, reproducible from ``seed``."""
         n = _check_count("the number of tasks to sample", n)
         if isinstance(seed, np.random.Generator):
             rng = seed
@@ -237,7 +279,9 @@ class TaskDistribution:
         return task
 
     def __repr__(self) -> str:
-        return (f"TaskDistribution({self.name!r}, types={self.types}, train={len(self.train_tasks)}, "
+        types = (f"types={self.types}" if self.train_types == self.test_types
+                 else f"train_types={self.train_types}, test_types={self.test_types}")
+        return (f"TaskDistribution({self.name!r}, {types}, train={len(self.train_tasks)}, "
                 f"test={len(self.test_tasks)}, seed={self.seed})")
 
 

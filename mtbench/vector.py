@@ -18,8 +18,9 @@ worker thread steps the other (MuJoCo releases the GIL inside ``mj_step``, so th
 cores). The family's own ``_simulate`` is what each thread calls, so the Ant's contact forces
 and the divergence check are exactly those of a single env. qpos and qvel are then gathered into
 (N, nq) and (N, nv) arrays and the family's ``batch_transition`` computes observations, rewards,
-terminations and reward terms for all N at once with numpy. Families without MuJoCo (Point) are
-stepped one sub-env at a time; they cost microseconds.
+terminations and reward terms for all N at once with numpy. Families without a batched transition
+are stepped one sub-env at a time: Point (microseconds a step), and dm-control and Meta-World,
+whose rewards are their packages' own Python.
 
 Threads: the default is one thread per core, at most 2, and 1 (no worker) for fewer than 4
 sub-envs, where a hand-off costs more than it saves. A learner that steps envs while torch trains
@@ -274,3 +275,4 @@ ant = _family("mtbench.tasks.ant:AntEnv")
 cheetah = _family("mtbench.tasks.cheetah:HalfCheetahEnv")
 pusher = _family("mtbench.tasks.pusher:PusherEnv")
 dmc = _family("mtbench.tasks.dmc:DMCEnv")
+metaworld = _family("mtbench.tasks.metaworld:MetaWorldEnv")

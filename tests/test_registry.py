@@ -177,7 +177,7 @@ def test_unknown_ids_are_named():
         gym.make("mtbench/WheelDirGoal-v9")
     with pytest.raises(ValueError, match=r"unknown mtbench id 'mtbench/Nope-v0'; registered ids: .*WheelDirGoal-v0"):
         mtbench.env_info("mtbench/Nope-v0")
-    with pytest.raises(ValueError, match=r"family 'humanoid' is not one of \['ant', 'cheetah', 'dmc', 'point', 'pusher', 'wheel'\]"):
+    with pytest.raises(ValueError, match=r"family 'humanoid' is not one of \['ant', 'cheetah', 'dmc', 'metaworld', 'point', 'pusher', 'wheel'\]"):
         mtbench.list_envs("humanoid")
 
 

@@ -188,3 +188,30 @@ def test_extending_a_finished_run_gives_the_longer_run(tmp_path, capsys, algo):
     assert "extended, not shortened" in capsys.readouterr().err
     assert main(["train", "--resume", str(extended), "--set", "meta_batch=2"]) == 2
     assert "only --set num_iterations" in capsys.readouterr().err
+
+
+def test_per_type_columns_follow_each_splits_own_types():
+    pytest.importorskip("metaworld")
+    import gymnasium as gym
+    dist = gym.make("mtbench/MetaWorldML10-v0").unwrapped.task_distribution
+    cols = runner._columns(runner._split_types(dist), True, [])
+    assert [c for c in cols if c.startswith("return_train_")] == [f"return_train_{t}" for t in dist.train_types]
+    assert [c for c in cols if c.startswith("return_test_")] == [f"return_test_{t}" for t in dist.test_types]
+    records = [{"split": "train", "task_type": "reach-v3", "final_return": 2.0},
+               {"split": "test", "task_type": "lever-pull-v3", "final_return": 4.0}]
+    row = runner._summary(records, runner._split_types(dist), {"oracle": 8.0, "random": 0.0})
+    assert row["return_train_reach-v3"] == 2.0 and row["return_test_lever-pull-v3"] == 4.0
+    assert "return_train_lever-pull-v3" not in row and row["normalized_test"] == 0.5
+
+
+def test_num_eval_tasks_evaluates_the_first_tasks_of_each_split():
+    cfg = pearl.make_config("mtbench/PointDirGoal-v0", "smoke", {"num_eval_tasks": "4"})
+    algo = PEARL("mtbench/PointDirGoal-v0", cfg, 0)
+    try:
+        assert algo.eval_test_tasks == algo.test_tasks[:4] and algo.eval_train_tasks == algo.train_tasks[:4]
+        records = algo.evaluate(0)
+        assert sorted((r["split"], r["task_index"]) for r in records) == [(s, i) for s in ("test", "train") for i in range(4)]
+    finally:
+        algo.close()
+    with pytest.raises(ValueError, match="num_eval_tasks must be a non-negative int, got -1"):
+        pearl.make_config("mtbench/PointDirGoal-v0", "smoke", {"num_eval_tasks": "-1"})
