@@ -3,8 +3,9 @@
 Meta-World: ``gym.make("mtbench/MetaWorldReachPush-v0")`` (TimeLimit included) on a reach and a
 push task against the same Meta-World env class with the same task (``metaworld.ML1``), stepped
 directly with the same actions, resetting every 500 steps. dm-control: ``mtbench/DMCWalker-v0``
-against ``dm_control.suite.load("walker", "walk")``, resetting every 1000 steps; and the walker's
-physics limit (``physics.step`` for the control step's substeps, no observation or reward). Target
+against ``dm_control.suite.load("walker", "walk")`` started from the same state, resetting every
+1000 steps; and the walker's physics limit (``physics.step`` for the control step's substeps, no
+observation or reward) on the same trajectory. Target
 for both wrappers: at least 0.95 of the package's own env. Run: ``make bench``.
 """
 
@@ -57,12 +58,23 @@ def test_dmc_walker_vs_dm_controls_own_env(benchmark):
     task = next(t for t in ours.unwrapped.task_distribution.train_tasks if t.type == "walk")
     theirs = suite.load("walker", "walk", task_kwargs={"random": 0})
     actions = np.random.default_rng(0).uniform(-1, 1, (STEPS, 6))
+    ours.reset(seed=0, options={"task": task})
+    start = ours.unwrapped.physics.get_state().copy()
+
+    def reset_theirs():  # the same start as ours, so both simulate the same trajectory (contacts cost)
+        theirs.reset()
+        with theirs.physics.reset_context():
+            theirs.physics.set_state(start)
+
     subject = _looped(ours.step, lambda: ours.reset(seed=0, options={"task": task}), 1000, actions)
-    reference = _looped(theirs.step, theirs.reset, 1000, actions)
+    reference = _looped(theirs.step, reset_theirs, 1000, actions)
     physics, substeps = ours.unwrapped.physics, ours.unwrapped._n_sub_steps
 
     def limit(n):
+        ours.reset(seed=0, options={"task": task})
         for i in range(n):
+            if i and i % 1000 == 0:
+                ours.reset(seed=0, options={"task": task})
             physics.set_control(actions[i % STEPS])
             physics.step(substeps)
 
