@@ -182,12 +182,17 @@ NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent"}
 
 def _name_variants(runs: list[RunData]) -> None:
     """Runs of one algorithm and setting whose configs differ are different agents: name them by the
-    fields that differ (seeds of one agent share every field)."""
+    fields that differ (seeds of one agent share every field).
+
+    A field that some runs lack (added to the agent's config after they were made) tells agents
+    apart only if the runs that have it disagree on its value: a run made before ``num_eval_tasks``
+    existed is a seed of the same agent as one made after it with the default.
+    """
     by_key: dict[tuple, list[RunData]] = {}
     for run in runs:
         by_key.setdefault((run.setting, run.algo, run.config.get("latent")), []).append(run)
     for group in by_key.values():
         fields = sorted({k for r in group for k in r.config} - NOT_VARIANT)
-        varying = [k for k in fields if len({repr(r.config.get(k)) for r in group}) > 1]
+        varying = [k for k in fields if len({repr(r.config[k]) for r in group if k in r.config}) > 1]
         for run in group:
             run.variant = " ".join(f"{k}={run.config.get(k)}" for k in varying)

@@ -102,6 +102,15 @@ def test_runs_of_different_configs_are_different_agents(tmp_path):
     assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
 
 
+def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "old", seed=0)
+    write_run(root, "new", seed=1, config={"num_eval_tasks": 0})
+    write_run(root, "other", seed=2, config={"num_eval_tasks": 0, "kl_lambda": 1.0})
+    labels = sorted(r.label for r in load_runs([root]))
+    assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+
+
 def test_truncated_and_corrupt_runs_are_skipped_with_a_warning_naming_them(runs, tmp_path):
     (runs / "pearl-s1" / "config.json").write_text("{")
     (runs / "pearl-s2" / "progress.csv").unlink()
