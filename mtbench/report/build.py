@@ -83,6 +83,8 @@ def improvement_table(groups: figures.Groups) -> Block | None:
     rows = []
     for setting, by_label in groups.items():
         for a, b in itertools.combinations(sorted(by_label), 2):
+            if len(by_label[a]) < 2 or len(by_label[b]) < 2:  # as the findings: no comparison from one seed
+                continue
             x, _ = score_matrix(by_label[a], None)
             y, _ = score_matrix(by_label[b], None)
             p = probability_of_improvement(x, y)

@@ -137,3 +137,13 @@ def test_no_valid_runs_is_a_clear_error(tmp_path, capsys):
 def test_cli_report(runs, tmp_path, capsys):
     assert main(["report", str(runs), "-o", str(tmp_path / "rep")]) == 0
     assert "report written to" in capsys.readouterr().out and (tmp_path / "rep" / "report.html").exists()
+
+
+def test_an_agent_with_one_seed_gets_no_probability_of_improvement(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(3):
+        write_run(root, f"pearl-s{seed}", seed=seed)
+    write_run(root, "mpearl-s0", algo="modular-pearl", anneal=True)
+    text = make_report([root], tmp_path / "out").read_text()
+    assert "no comparisons involving modular-pearl: fewer than two seeds" in text
+    assert "P(X > Y)" not in text
