@@ -146,6 +146,14 @@ here, ML45 about 2 minutes). The goals, and each type's reset-space bounds (what
 ``$MTBENCH_CACHE`` (default ``~/.cache/mtbench``), one file per benchmark, seed and Meta-World
 version. A corrupt cache file is reported with a warning naming it and rebuilt.
 
+## Memory
+
+A Meta-World env is about 30 MB. An mtbench env holds only its current type's, taken from a pool
+shared by the process and handed back when the type changes, so a vector env over ML45 holds one
+per sub-env in use plus at most 2 idle ones per type (``_Pool``), where one per sub-env and type
+would be 24 GB for 16 sub-envs. Meta-World rebuilds an env's whole state from the task at reset,
+so which instance serves a task changes nothing (a test checks this).
+
 ## Provenance and deliberate deviations
 
 Everything is Meta-World's, called through its package: env classes, ``set_task``, rewards,
@@ -164,6 +172,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import threading
 import warnings
 from pathlib import Path
 
@@ -304,6 +313,42 @@ def task_distribution(benchmark: str, types=None, seed: int = 0) -> TaskDistribu
                                         _round_robin(test_types, data["test"]), seed=seed)
 
 
+class _Pool:
+    """Idle Meta-World envs of the process, by type and render settings, shared by every MetaWorldEnv.
+
+    A Meta-World env is about 30 MB (its MuJoCo model and data) and takes about 0.3 s to make. A
+    MetaWorldEnv holds one at a time, that of its current type, and hands it back here when it
+    switches type or closes, so a vector env of 16 sub-envs over ML45's 50 types holds 16 in use
+    and at most ``IDLE_PER_TYPE`` idle ones per type, not 16 × 50. Reuse is safe: Meta-World
+    resets an env's whole state (MuJoCo data, hand, objects, goal) from its task at every reset,
+    which is how its own benchmarks use one env per class.
+    """
+
+    IDLE_PER_TYPE = 2
+
+    def __init__(self):
+        self._idle: dict[tuple, list] = {}
+        self._lock = threading.Lock()
+
+    def take(self, key: tuple, make):
+        with self._lock:
+            idle = self._idle.get(key)
+            if idle:
+                return idle.pop()
+        return make()
+
+    def give(self, key: tuple, env) -> None:
+        with self._lock:
+            idle = self._idle.setdefault(key, [])
+            if len(idle) < self.IDLE_PER_TYPE:
+                idle.append(env)
+                return
+        env.close()
+
+
+_POOL = _Pool()
+
+
 @family_options
 class MetaWorldEnv(TaskEnv):
     """Meta-World envs behind one task-switching env (module docstring: the spec).
@@ -325,8 +370,7 @@ class MetaWorldEnv(TaskEnv):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
         self._render_kwargs = {"render_mode": render_mode, "width": int(width), "height": int(height)}
-        self._envs: dict = {}  # one Meta-World env per type, made when first used
-        self._mw = None
+        self._mw, self._mw_key = None, None  # the current type's Meta-World env, from the pool
         self._scene_stale = self._succeeded = False
         super().__init__(dist, reward_mode, render_mode)
 
@@ -336,9 +380,12 @@ class MetaWorldEnv(TaskEnv):
         return self._mw
 
     def _apply_task(self, task: Task) -> None:
-        if task.type not in self._envs:
-            self._envs[task.type] = self._mw_module.ALL_V3_ENVIRONMENTS[task.type](**self._render_kwargs)
-        self._mw = self._envs[task.type]
+        key = (task.type, *self._render_kwargs.values())
+        if key != self._mw_key:
+            if self._mw is not None:
+                _POOL.give(self._mw_key, self._mw)
+            cls = self._mw_module.ALL_V3_ENVIRONMENTS[task.type]
+            self._mw, self._mw_key = _POOL.take(key, lambda: cls(**self._render_kwargs)), key
         data = {"rand_vec": np.array(task.params["rand_vec"]), "env_cls": type(self._mw), "partially_observable": True}
         self._mw.set_task(self._mw_module.Task(env_name=task.type, data=pickle.dumps(data)))
         self._scene_stale = self._has_reset
@@ -375,9 +422,9 @@ class MetaWorldEnv(TaskEnv):
         return self._mw.render()
 
     def close(self):
-        for env in self._envs.values():
-            env.close()
-        self._envs.clear()
+        if self._mw is not None:
+            _POOL.give(self._mw_key, self._mw)
+            self._mw, self._mw_key = None, None
         super().close()
 
 

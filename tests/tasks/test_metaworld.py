@@ -180,3 +180,32 @@ def test_both_reward_modes_give_metaworlds_reward(make_env):
         rng = np.random.default_rng(0)
         runs[mode] = [env.step(rng.uniform(-1, 1, 4))[1] for _ in range(20)]
     assert runs["original"] == runs["balanced"]
+
+
+def test_envs_share_a_pool_and_a_reused_instance_changes_nothing(make_env):
+    a = make_env("mtbench/MetaWorldReachPush-v0").unwrapped
+    reach, push = a.task_distribution.test_tasks[:2]
+    a.reset(seed=0, options={"task": reach})
+    for _ in range(30):
+        a.step(np.ones(4))  # leave the reach env mid-episode, far from its start
+    used = a.metaworld_env
+    a.reset(seed=0, options={"task": push})  # hands the reach env back to the pool
+    b = make_env("mtbench/MetaWorldReachPush-v0").unwrapped
+    b.set_task(push)
+    b.reset(seed=1, options={"task": reach})
+    assert b.metaworld_env is used
+    fresh_cls = metaworld.ML1("reach-v3", seed=0).train_classes["reach-v3"]
+    ref = fresh_cls()
+    ref.set_task(metaworld.Task(env_name="reach-v3", data=__import__("pickle").dumps(
+        {"rand_vec": np.array(reach.params["rand_vec"]), "env_cls": fresh_cls, "partially_observable": True})))
+    ref_obs, _ = ref.reset()
+    obs, _ = b.reset(seed=1, options={"task": reach})
+    np.testing.assert_array_equal(obs, ref_obs)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        action = rng.uniform(-1, 1, 4)
+        obs, reward, *_ = b.step(action)
+        ref_obs, ref_reward, *_ = ref.step(action)
+        np.testing.assert_array_equal(obs, ref_obs)
+        assert reward == ref_reward
+    ref.close()
