@@ -41,9 +41,14 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"\nScripted oracle versus uniform random actions, mean return of one episode on each of the "
           f"first {args.tasks} tasks of each type and split:\n")
     # Where both modes are the package's own reward (dm-control, Meta-World), one mode unless asked.
-    rows = [row for env_id in ids for mode in modes
-            if args.reward_mode or env_info(env_id).modes_differ or mode == REWARD_MODES[0]
-            for row in oracle_random_rows(env_id, mode, args.tasks, args.seed)]
+    jobs = [(env_id, mode) for env_id in ids for mode in modes
+            if args.reward_mode or env_info(env_id).modes_differ or mode == REWARD_MODES[0]]
+    try:  # a progress bar when tqdm is there (the baselines extra) and stderr is a terminal
+        from tqdm import tqdm
+        jobs = tqdm(jobs, desc="oracle and random episodes", unit="id", disable=None)
+    except ImportError:
+        pass
+    rows = [row for env_id, mode in jobs for row in oracle_random_rows(env_id, mode, args.tasks, args.seed)]
     print(format_rows(rows))
     without = sorted({info.family for info in list_envs() if info.id in ids and not info.has_oracle})
     if without:
