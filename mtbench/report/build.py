@@ -62,6 +62,14 @@ def _ci(x: np.ndarray, stat) -> str:
     return f"{stat(x):.3f} [{lo:.3f}, {hi:.3f}]"
 
 
+def success_rate(runs: list[RunData], task_type: str | None) -> str:
+    """Mean success of the final episode over seeds and test tasks at the last evaluation ('' where
+    the tasks have no notion of success)."""
+    flags = [r["success"] for run in runs for r in figures.final_records(run)
+             if "success" in r and (task_type is None or r["task_type"] == task_type)]
+    return f"{np.mean(flags):.0%}" if flags else ""
+
+
 def final_table(groups: figures.Groups) -> Block:
     rows = []
     for setting, by_label in groups.items():
@@ -70,9 +78,9 @@ def final_table(groups: figures.Groups) -> Block:
                 scores, normalised = score_matrix(runs, task_type)
                 raw, _ = score_matrix([_raw(r) for r in runs], task_type)
                 rows.append((setting, label, task_type or "all", str(len(runs)), _ci(scores, iqm), _ci(scores, mean),
-                             f"{raw.mean():.2f}", "yes" if normalised else "no"))
+                             f"{raw.mean():.2f}", "yes" if normalised else "no", success_rate(runs, task_type)))
     return Block("table", header=("setting", "agent", "task type", "seeds", "IQM [95% CI]", "mean [95% CI]",
-                                  "mean raw return", "normalised"), rows=tuple(rows))
+                                  "mean raw return", "normalised", "success"), rows=tuple(rows))
 
 
 def _raw(run: RunData) -> RunData:

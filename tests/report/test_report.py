@@ -147,3 +147,19 @@ def test_an_agent_with_one_seed_gets_no_probability_of_improvement(tmp_path):
     text = make_report([root], tmp_path / "out").read_text()
     assert "no comparisons involving modular-pearl: fewer than two seeds" in text
     assert "P(X > Y)" not in text
+
+
+def test_final_table_gives_the_success_rate_where_tasks_have_one(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        run = write_run(root, f"pearl-s{seed}", seed=seed)
+        lines = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
+        for line in lines:
+            if line["task_type"] == "goal":
+                line["success"] = 1.0 if line["task_index"] == 1 else 0.0  # goal tasks 1 and 3: one of two
+        (run / "eval.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    text = make_report([root], tmp_path / "out").read_text()
+    assert "| success |" in text
+    goal_row = next(line for line in text.splitlines() if line.startswith("| WheelDirGoal-v0 [balanced] | pearl | goal |"))
+    dir_row = next(line for line in text.splitlines() if line.startswith("| WheelDirGoal-v0 [balanced] | pearl | dir |"))
+    assert goal_row.endswith("| 50% |") and dir_row.endswith("|  |")
