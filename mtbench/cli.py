@@ -21,7 +21,8 @@ from mtbench.task_env import REWARD_MODES
 def _list(args: argparse.Namespace) -> int:
     rows = [("id", "types", "obs", "act", "steps", "reward modes", "description")]
     for info in list_envs(args.family):
-        rows.append((info.id, ",".join(info.types), str(info.obs_dim), str(info.act_dim),
+        types = ",".join(info.types) if len(info.types) <= 6 else f"{len(info.types)} types: {','.join(info.types[:3])},..."
+        rows.append((info.id, types, str(info.obs_dim), str(info.act_dim),
                      str(info.max_episode_steps), ",".join(info.reward_modes), info.description))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     for row in rows:

@@ -10,7 +10,8 @@ def test_list_prints_every_id_with_its_types(capsys):
     out = capsys.readouterr().out
     for info in mtbench.list_envs():
         line = next(line for line in out.splitlines() if line.startswith(info.id + " "))
-        assert ",".join(info.types) in line and str(info.obs_dim) in line
+        types = ",".join(info.types) if len(info.types) <= 6 else f"{len(info.types)} types: {info.types[0]},"
+        assert types in line and str(info.obs_dim) in line
 
 
 def test_list_one_family(capsys):
