@@ -35,12 +35,20 @@ def _grid(n: int, title: str):
     return fig, axes.ravel()
 
 
+def _legend(ax) -> None:
+    """Inside the axes for a few lines; below them for more, where it would hide the curves."""
+    if len(ax.get_legend_handles_labels()[1]) <= 3:
+        ax.legend(fontsize=8)
+    else:
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+
+
 def _save(fig, path: Path) -> None:
     for ax in fig.axes:
         if ax.get_xlabel() == "environment steps":
             ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=PNG_METADATA)
+    fig.savefig(path, dpi=110, metadata=PNG_METADATA, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -95,7 +103,7 @@ def _label_axes(ax, setting: str, ylabel: str, xlabel: str = "environment steps"
     ax.set_title(setting)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=8)
+    _legend(ax)
 
 
 def learning_curves(groups: Groups, path: Path) -> str:
@@ -173,7 +181,7 @@ def adaptation(groups: Groups, path: Path) -> str:
         ax.set_xlabel("episode of the adaptation run")
         ax.set_ylabel("test return (per episode)")
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
-        ax.legend(fontsize=8)
+        _legend(ax)
     _save(fig, path)
     return ("Return of each episode of the meta-test adaptation run at the last evaluation, mean over "
             "test tasks of a type; the first episodes explore with the prior, the later ones use the "
@@ -208,7 +216,7 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
     for ax, title in zip(axes, ("Temperature", "Accepted worse proposals (dotted: target)", "Structure separates types")):
         ax.set_xlabel("iteration")
         ax.set_title(title)
-        ax.legend(fontsize=8)
+        _legend(ax)
     _save(fig, path)
     return ("Modular PEARL's training temperature, the rate at which worse proposals were accepted "
             "against its target (dotted), and the mutual information between a train task's type and "
