@@ -164,17 +164,9 @@ class TaskDistribution:
 
     def __init__(self, name: str, types: Sequence[TaskType], *, num_train_tasks: int,
                  num_test_tasks: int, seed: int = 0, test_is_train: bool = False):
-        if not types:
-            raise ValueError("a task distribution needs at least one task type")
-        names = [t.name for t in types]
-        if len(set(names)) != len(names):
-            raise ValueError(f"task type names must be unique, got {names}")
-        self.name = name
-        self._types = {t.name: t for t in types}
-        self.types: tuple[str, ...] = tuple(names)
+        self._set_types(name, types, seed)
         self.train_types: tuple[str, ...] = self.types
         self.test_types: tuple[str, ...] = self.types
-        self.seed = _check_count("seed", seed)
         num_train_tasks = _check_count("num_train_tasks", num_train_tasks)
         num_test_tasks = _check_count("num_test_tasks", num_test_tasks)
         self.test_is_train = bool(test_is_train)
@@ -190,6 +182,17 @@ class TaskDistribution:
             self.test_tasks = self._draw(num_test_tasks, _generator(self.seed, _SPLIT_KEYS["test"]), "test", avoid=seen)
         self._members = frozenset(self.train_tasks + self.test_tasks)
 
+    def _set_types(self, name: str, types: Sequence[TaskType], seed: int) -> None:
+        if not types:
+            raise ValueError("a task distribution needs at least one task type")
+        names = [t.name for t in types]
+        if len(set(names)) != len(names):
+            raise ValueError(f"task type names must be unique, got {names}")
+        self.name = name
+        self._types = {t.name: t for t in types}
+        self.types: tuple[str, ...] = tuple(names)
+        self.seed = _check_count("seed", seed)
+
     @classmethod
     def from_splits(cls, name: str, types: Sequence[TaskType], train: Sequence[tuple[str, Mapping[str, Any]]],
                     test: Sequence[tuple[str, Mapping[str, Any]]], *, seed: int = 0) -> TaskDistribution:
@@ -199,22 +202,15 @@ class TaskDistribution:
         seeding). ``types`` holds every type of either split; ``train_types`` and ``test_types`` are
         the types each split uses, in ``types`` order. :meth:`sample` draws from the train types.
         """
-        if not types:
-            raise ValueError("a task distribution needs at least one task type")
-        names = [t.name for t in types]
-        if len(set(names)) != len(names):
-            raise ValueError(f"task type names must be unique, got {names}")
         self = cls.__new__(cls)
-        self.name = name
-        self._types = {t.name: t for t in types}
-        self.types = tuple(names)
-        self.seed = _check_count("seed", seed)
+        self._set_types(name, types, seed)
+        names = self.types
         self.test_is_train = False
         splits = {}
         for split, pairs in (("train", train), ("test", test)):
             unknown = sorted({t for t, _ in pairs} - set(names))
             if unknown:
-                raise ValueError(f"{split} tasks of types {unknown} are not among the types {names}")
+                raise ValueError(f"{split} tasks of types {unknown} are not among the types {list(names)}")
             splits[split] = tuple(Task(t, Params(p), i, split, name) for i, (t, p) in enumerate(pairs))
         self.train_tasks, self.test_tasks = splits["train"], splits["test"]
         used = {split: {t.type for t in tasks} for split, tasks in splits.items()}

@@ -128,3 +128,21 @@ def test_bad_distribution_arguments():
         TaskDistribution("x", [angle_task("dir"), angle_task("dir")], num_train_tasks=1, num_test_tasks=1)
     with pytest.raises(ValueError, match="split 'val'"):
         make_dist().tasks("val")
+
+
+def test_from_splits_keeps_given_tasks_and_each_splits_types():
+    types = [angle_task("dir"), disk_goal_task("goal", 2.0), angle_task("spin")]
+    train = [("dir", {"direction": 0.5}), ("goal", {"goal": (1.0, 0.0)}), ("dir", {"direction": 1.5})]
+    test = [("spin", {"direction": 2.0})]
+    dist = TaskDistribution.from_splits("given", types, train, test, seed=4)
+    assert dist.types == ("dir", "goal", "spin")
+    assert dist.train_types == ("dir", "goal") and dist.test_types == ("spin",)
+    assert [t.params for t in dist.train_tasks] == [p for _, p in train]
+    assert [(t.split, t.index, t.source) for t in dist.test_tasks] == [("test", 0, "given")]
+    assert {t.type for t in dist.sample(6, seed=1)} == {"dir", "goal"}
+    assert "train_types=('dir', 'goal'), test_types=('spin',)" in repr(dist)
+    dist.check(dist.test_tasks[0])
+    with pytest.raises(ValueError, match=r"test tasks of types \['push'\] are not among the types \['dir', 'goal', 'spin'\]"):
+        TaskDistribution.from_splits("given", types, train, [("push", {})])
+    with pytest.raises(ValueError, match="task type names must be unique"):
+        TaskDistribution.from_splits("given", types + [angle_task("dir")], train, test)

@@ -169,6 +169,7 @@ draws them with ``np.random``).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import pickle
@@ -295,7 +296,16 @@ def _sampler(low, high):
 
 
 def task_distribution(benchmark: str, types=None, seed: int = 0) -> TaskDistribution:
-    """The fixed splits of ``benchmark`` (optionally only some of its types), from Meta-World's goals."""
+    """The fixed splits of ``benchmark`` (optionally only some of its types), from Meta-World's goals.
+
+    Made once per process for each arguments (ML45's 5000 tasks take 0.15 s; a vector env makes
+    one env per sub-env); the distribution and its tasks are immutable values.
+    """
+    return _task_distribution(benchmark, None if types is None else tuple(types), seed)
+
+
+@functools.lru_cache(maxsize=None)
+def _task_distribution(benchmark: str, types: tuple[str, ...] | None, seed: int) -> TaskDistribution:
     every = benchmark_types(benchmark)
     chosen = tuple(types) if types is not None else every
     train_types, test_types = SPLIT_TYPES[benchmark]
