@@ -26,7 +26,8 @@ give dm-control's rewards, which are already on one scale ([0, 1] per step) for 
 
 ## Observation (24)
 
-Walker: dm-control's observation dict flattened in its own order, as float64.
+Walker: dm-control's observation dict flattened in its own order, as float32 (every DMC id's
+observations are flat float32 arrays; rewards stay Python floats).
 
 | index | quantity |
 | --- | --- |
@@ -67,7 +68,8 @@ randomisation (joint angles drawn from the task's own RandomState, seeded from t
 
 ## Version history
 
-- v0: first release.
+- v0: first release. Its observations were float64 in the commits of its first day (session 2);
+  they became float32, as the issue that specified the ids asks, before that issue closed.
 """
 
 from __future__ import annotations
@@ -149,7 +151,7 @@ class DMCEnv(TaskEnv):
         self.dt = self._n_sub_steps * self.physics.timestep()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
         n_act = self.physics.model.nu
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIMS[body],), dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIMS[body],), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float64)
         self._width, self._height, self._renderer = int(width), int(height), None
         self._dm_task = None
@@ -160,7 +162,7 @@ class DMCEnv(TaskEnv):
 
     def _observe(self) -> np.ndarray:
         obs: collections.OrderedDict = self._dm_task.get_observation(self.physics)
-        return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in obs.values()])
+        return np.concatenate([np.asarray(v, dtype=np.float32).ravel() for v in obs.values()])
 
     def _reset_state(self) -> np.ndarray:
         task = self._dm_task

@@ -25,7 +25,8 @@ def test_rewards_and_observations_are_dm_controls_own(make_env, env_id, domain, 
         obs, reward, *_ = env.step(action)
         step = ref.step(action)
         assert reward == pytest.approx(step.reward, abs=1e-12)
-        np.testing.assert_allclose(obs, np.concatenate([np.ravel(v) for v in step.observation.values()]), atol=1e-12)
+        assert obs.dtype == np.float32
+        np.testing.assert_array_equal(obs, np.concatenate([np.ravel(v) for v in step.observation.values()]).astype(np.float32))
 
 
 def test_types_switch_per_episode_on_one_physics(make_env):
