@@ -127,3 +127,88 @@ def test_every_id_gets_episodes_no_longer_than_its_own(preset):
         cfg = make_config(info.id, preset)
         assert cfg.max_path_length <= info.max_episode_steps, info.id
         assert cfg.num_steps_per_eval // cfg.max_path_length == 3, info.id  # oyster's 3 adaptation episodes
+
+
+def oysters_take_step(agent, opt, cfg, batch, context, generator):
+    """oyster's ``PEARLSoftActorCritic._take_step`` written out as it is there: a loop over tasks
+    for the product of Gaussians, ``torch.distributions`` for the KL, one Adam per network group,
+    the KL backward before the Q backward, and the policy through the full (not frozen) Q."""
+    tasks, b, _ = batch["obs"].shape
+    latent = cfg.latent_size
+    params = agent.encoder.net(context.reshape(tasks * context.shape[1], -1))[0].reshape(tasks, -1, 2 * latent)
+    mus, sigmas = params[..., :latent], torch.nn.functional.softplus(params[..., latent:])
+    z_means, z_vars = [], []
+    for mu, sigma in zip(torch.unbind(mus), torch.unbind(sigmas)):
+        sigma = torch.clamp(sigma, min=1e-7)
+        var = 1.0 / torch.sum(torch.reciprocal(sigma), dim=0)
+        z_means.append(var * torch.sum(mu / sigma, dim=0))
+        z_vars.append(var)
+    z_means, z_vars = torch.stack(z_means), torch.stack(z_vars)
+    z = z_means + torch.sqrt(z_vars) * torch.randn(z_means.shape, generator=generator)
+    obs, actions, next_obs = (batch[k].reshape(tasks * b, -1) for k in ("obs", "actions", "next_obs"))
+    task_z = torch.cat([row.repeat(b, 1) for row in z], dim=0)
+    out = agent.policy.heads(torch.relu(agent.policy.trunk(torch.cat([obs, task_z.detach()], 1))))[0]
+    act_dim = actions.shape[1]
+    mean, log_std = out[:, :act_dim], out[:, act_dim:].clamp(-20, 2)
+    std = log_std.exp()
+    pre_tanh = mean + std * torch.randn(mean.shape, generator=generator)
+    new_actions = torch.tanh(pre_tanh)
+    log_pi = (torch.distributions.Normal(mean, std).log_prob(pre_tanh)
+              - torch.log(1 - new_actions * new_actions + 1e-6)).sum(1, keepdim=True)
+    q1, q2 = agent.qf(torch.cat([obs, actions, task_z], 1))
+    v_pred = agent.vf(torch.cat([obs, task_z.detach()], 1))[0]
+    with torch.no_grad():
+        target_v = agent.target_vf(torch.cat([next_obs, task_z], 1))[0]
+    opt["context"].zero_grad()
+    prior = torch.distributions.Normal(torch.zeros(latent), torch.ones(latent))
+    kl = torch.sum(torch.stack([torch.distributions.kl.kl_divergence(torch.distributions.Normal(m, torch.sqrt(v)), prior)
+                                for m, v in zip(torch.unbind(z_means), torch.unbind(z_vars))]))
+    (cfg.kl_lambda * kl).backward(retain_graph=True)
+    opt["qf"].zero_grad()
+    q_target = batch["rewards"].reshape(tasks * b, -1) * cfg.reward_scale \
+        + (1.0 - batch["terminals"].reshape(tasks * b, -1)) * cfg.discount * target_v
+    (torch.mean((q1 - q_target) ** 2) + torch.mean((q2 - q_target) ** 2)).backward()
+    opt["qf"].step()
+    opt["context"].step()
+    q_new = agent.qf(torch.cat([obs, new_actions, task_z.detach()], 1))
+    min_q_new = torch.min(q_new[0], q_new[1])
+    opt["vf"].zero_grad()
+    torch.nn.functional.mse_loss(v_pred, (min_q_new - log_pi).detach()).backward()
+    opt["vf"].step()
+    with torch.no_grad():
+        for target, source in zip(agent.target_vf.parameters(), agent.vf.parameters()):
+            target.copy_(target * (1 - cfg.soft_target_tau) + source * cfg.soft_target_tau)
+    policy_loss = (log_pi - min_q_new).mean() + cfg.policy_mean_reg_weight * (mean ** 2).mean() \
+        + cfg.policy_std_reg_weight * (log_std ** 2).mean()
+    opt["policy"].zero_grad()
+    policy_loss.backward()
+    opt["policy"].step()
+
+
+def test_update_equals_oysters_take_step():
+    """The batched update (one tensor op per meta-batch, stacked twin Q, frozen Q for the policy
+    loss) makes the same parameters as oyster's step, over several steps (so Adam's state too)."""
+    # Regularisers weighted up from 1e-3 so that leaving one out would show.
+    cfg = small_cfg(reward_scale=20.0, kl_lambda=0.1, policy_mean_reg_weight=0.1, policy_std_reg_weight=0.1)
+    ours = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    # Away from the initialisation (whose output layers are near zero), so that every term of
+    # every loss, the discounted target V included, moves the parameters.
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in ours.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g))
+    start = {k: v.clone() for k, v in ours.state_dict().items()}
+    theirs = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    theirs.load_state_dict(start)
+    our_opt = Optimizers.create(ours, cfg)
+    their_opt = {"policy": torch.optim.Adam(theirs.policy.parameters(), lr=cfg.policy_lr),
+                 "qf": torch.optim.Adam(theirs.qf.parameters(), lr=cfg.qf_lr),
+                 "vf": torch.optim.Adam(theirs.vf.parameters(), lr=cfg.vf_lr),
+                 "context": torch.optim.Adam(theirs.encoder.parameters(), lr=cfg.context_lr)}
+    for step in range(4):
+        batch, context = make_batch(seed=step)
+        update(ours, our_opt, cfg, batch, context, torch.Generator().manual_seed(100 + step))
+        oysters_take_step(theirs, their_opt, cfg, batch, context, torch.Generator().manual_seed(100 + step))
+    for (name, a), b in zip(ours.state_dict().items(), theirs.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=name)
+        assert not torch.equal(a, start[name]), name
