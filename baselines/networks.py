@@ -131,7 +131,9 @@ class GraphEnsemble(nn.Module):
 
     Inputs are (T, B, in) with one structure per group of B rows, ``structures`` (T, N²) long;
     the output is (k, T, B, out). A layer is one batched matmul per group with a block matrix
-    whose (i, j) block is W_{e_ij} / N, so its cost is that of an MLP layer of width N·node_size.
+    whose (i, j) block is W_{e_ij} / N, so its cost is that of an MLP layer of width N·node_size;
+    the first, whose nodes all hold the input layer's features, multiplies those once by the
+    per-node means of the incoming edges' weights (1/N of that cost).
 
     Symmetry: as every node starts from the same features and pooling is a mean, relabelling
     the nodes (edge i -> j becomes π(i) -> π(j)) leaves the output unchanged; structures that
@@ -142,6 +144,8 @@ class GraphEnsemble(nn.Module):
     def __init__(self, k: int, input_size: int, node_size: int, num_nodes: int, num_edge_types: int,
                  num_layers: int, output_size: int, generator: torch.Generator | None = None):
         super().__init__()
+        if num_layers < 1:
+            raise ValueError(f"a graph network needs at least one graph convolution, got num_layers={num_layers}")
         self.k, self.nodes, self.types, self.node_size = k, num_nodes, num_edge_types, node_size
         self.input = Ensemble(k, input_size, (), node_size, generator)
         _rlkit_init(self.input.weights[0][0].T, self.input.biases[0][0, 0], False, generator)  # a hidden layer
@@ -168,13 +172,20 @@ class GraphEnsemble(nn.Module):
         t, b, _ = x.shape
         k, n, h_size = self.k, self.nodes, self.node_size
         h = F.relu(torch.baddbmm(in_b, x.reshape(1, t * b, -1).expand(k, -1, -1), in_w))  # (k, T·B, H)
-        h = h.reshape(k * t, b, 1, h_size).expand(-1, -1, n, -1).reshape(k * t, b, n * h_size)
+        h = h.reshape(k * t, b, h_size)  # every node holds these same features before the first layer
         types = structures.reshape(-1)  # edge (t, i, j) at t·N² + i·N + j
-        for w, bias in zip(edge_w, edge_b):
-            # block (i, j) of group t is W_{e_tij}; the 1/N of the mean is the matmul's alpha
-            blocks = w[:, types].reshape(k, t, n, n, h_size, h_size).transpose(3, 4).reshape(k * t, n * h_size, n * h_size)
+        for layer, (w, bias) in enumerate(zip(edge_w, edge_b)):
+            w_edges = w[:, types].reshape(k, t, n, n, h_size, h_size)  # [.., i, j] = W_{e_tij}
             node_bias = bias[:, types].reshape(k, t, n, n, h_size).mean(dim=2).reshape(k * t, 1, n * h_size)
-            h = F.relu(torch.baddbmm(node_bias, h, blocks, alpha=1.0 / n))
+            if layer == 0:
+                # All nodes are equal, so node j's input is (mean_i W_{e_ij}) h: an H × N·H
+                # matrix instead of the N·H × N·H block matrix, 1/N of the multiply-adds.
+                m = w_edges.mean(dim=2).transpose(2, 3).reshape(k * t, h_size, n * h_size)
+                h = F.relu(torch.baddbmm(node_bias, h, m))
+            else:
+                # block (i, j) of group t is W_{e_tij}; the 1/N of the mean is the matmul's alpha
+                blocks = w_edges.transpose(3, 4).reshape(k * t, n * h_size, n * h_size)
+                h = F.relu(torch.baddbmm(node_bias, h, blocks, alpha=1.0 / n))
         pooled = h.reshape(k, t * b, n, h_size).mean(dim=2)
         return torch.baddbmm(out_b, pooled, out_w).reshape(k, t, b, -1)
 

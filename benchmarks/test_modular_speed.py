@@ -1,42 +1,63 @@
 """A Modular PEARL iteration against a PEARL iteration, same preset, env and seed, in one run.
 
-Both agents run the ``fast`` preset on ``mtbench/WheelDirGoal-v0`` (Modular PEARL with the paper's
-2 nodes and 2 edge types, 16 structures), with fewer gradient steps per iteration so that a round
-takes seconds; the ratio of whole iterations (collection, with Modular PEARL's annealing chains,
-and gradient steps, with its annealing step and graph-encoder step) is what the issue's 1.3×
-target is about. Run: ``make bench``.
+Both agents run a preset on ``mtbench/WheelDirGoal-v0`` (Modular PEARL with the paper's 2 nodes
+and 2 edge types, 16 structures), one torch thread. An iteration is the collection (with Modular
+PEARL's annealing chains before every rollout) and the preset's number of gradient steps (with
+the annealing step and the graph encoder's step). A `paper` iteration is thousands of steps, so
+each timed round runs whole iterations of ``STEPS`` gradient steps, reads the collection time
+and the time per gradient step from the iteration's own timings, and the time of an iteration
+of the preset is composed from the medians: collection + steps × time per step. Rounds of the
+two agents alternate, so a burst of load from another process hits both. Evaluation is not
+part of an iteration (it runs every ``eval_every`` iterations); ``benchmarks/README.md`` gives
+its cost from real runs. Run: ``make bench``.
 """
 
+import statistics
+
+import pytest
 import torch
 
 from baselines import modular_pearl, pearl
-from benchmarks.speed import interleaved_rates
 
 ENV = "mtbench/WheelDirGoal-v0"
-SETTINGS = {"num_train_steps_per_itr": "100", "num_initial_steps": "200"}
+STEPS = {"fast": 100, "paper": 20}
+ROUNDS = 5
 
 
-def test_modular_iteration_vs_pearl_iteration(benchmark):
+def composed_iteration_time(runs: list[dict], steps_per_iteration: int, steps: int) -> float:
+    collect = statistics.median(r["time_collect_s"] for r in runs)
+    per_step = statistics.median(r["time_train_s"] / steps for r in runs)
+    return collect + steps_per_iteration * per_step
+
+
+@pytest.mark.parametrize("preset", sorted(STEPS))
+def test_modular_iteration_vs_pearl_iteration(benchmark, preset):
     torch.set_num_threads(1)
-    ours = modular_pearl.ModularPEARL(ENV, modular_pearl.make_config(ENV, "fast", SETTINGS), seed=0)
-    reference = pearl.PEARL(ENV, pearl.make_config(ENV, "fast", SETTINGS), seed=0)
-    counters = {"ours": 0, "reference": 0}
+    steps = STEPS[preset]
+    settings = {"num_train_steps_per_itr": str(steps), "num_initial_steps": "200", "num_threads": "1"}
+    steps_per_iteration = pearl.make_config(ENV, preset).num_train_steps_per_itr
+    assert modular_pearl.make_config(ENV, preset).num_train_steps_per_itr == steps_per_iteration
+    ours = modular_pearl.ModularPEARL(ENV, modular_pearl.make_config(ENV, preset, settings), seed=0)
+    reference = pearl.PEARL(ENV, pearl.make_config(ENV, preset, settings), seed=0)
+    runs = {"ours": [], "reference": []}
     try:
         for algo in (ours, reference):  # the initial collection, and a first Δ history for the chains
             algo.iteration(0)
-
-        def run(algo, key):
-            def step(n):
-                for _ in range(max(1, n)):
-                    counters[key] += 1
-                    algo.iteration(counters[key])
-            return step
-
-        ours_rate, reference_rate = interleaved_rates(run(ours, "ours"), run(reference, "reference"), steps=1, rounds=5)
+        for it in range(1, ROUNDS + 1):
+            for key, algo in (("ours", ours), ("reference", reference)):
+                runs[key].append(algo.iteration(it))
     finally:
         ours.close()
         reference.close()
-    ratio = reference_rate / ours_rate  # time per Modular iteration / time per PEARL iteration
-    benchmark.extra_info.update(time_ratio=round(ratio, 3), target=1.3)
+    times = {key: composed_iteration_time(r, steps_per_iteration, steps) for key, r in runs.items()}
+    parts = {key: (statistics.median(x["time_collect_s"] for x in r), statistics.median(x["time_train_s"] / steps for x in r))
+             for key, r in runs.items()}
+    ratio = times["ours"] / times["reference"]
+    step_ratio = parts["ours"][1] / parts["reference"][1]
+    collect_ratio = parts["ours"][0] / parts["reference"][0]
+    benchmark.extra_info.update(time_ratio=round(ratio, 3), step_ratio=round(step_ratio, 3),
+                                collect_ratio=round(collect_ratio, 3), steps_per_iteration=steps_per_iteration,
+                                target=1.3)
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
-    print(f"\nModular PEARL iteration / PEARL iteration (time): {ratio:.2f} (target at most 1.3)")
+    print(f"\n{preset}: Modular PEARL iteration / PEARL iteration (time): {ratio:.2f} (target at most 1.3); "
+          f"gradient step {step_ratio:.2f}, collection {collect_ratio:.2f}, {steps_per_iteration} steps per iteration")

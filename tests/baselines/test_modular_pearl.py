@@ -66,6 +66,26 @@ def test_one_node_graph_net_is_a_four_layer_mlp_per_edge_type():
         torch.testing.assert_close(net(x, torch.tensor([[e]]))[0, 0], h @ out_w[0] + out_b[0])
 
 
+def test_graph_net_equals_message_passing_written_node_by_node():
+    """The batched block-matrix layers compute the docstring's message passing: node j takes the
+    ReLU of the mean over i of W_{e_ij} h_i + b_{e_ij}; mean pooling; the output layer."""
+    nodes, types, k = 3, 2, 2
+    net = graph_net(nodes=nodes, types=types, k=k)
+    x = torch.randn(2, 4, 5)
+    structures = torch.tensor([[0, 1, 1, 0, 0, 1, 1, 1, 0], [1, 1, 0, 0, 1, 0, 0, 0, 1]])
+    in_w, in_b, edge_w, edge_b, out_w, out_b = net.params()
+    out = net(x, structures)
+    for member in range(k):
+        for t in range(2):
+            h = [torch.relu(x[t] @ in_w[member] + in_b[member])] * nodes
+            for layer in range(edge_w.shape[0]):
+                h = [torch.relu(sum(h[i] @ edge_w[layer, member, structures[t, i * nodes + j]]
+                                    + edge_b[layer, member, structures[t, i * nodes + j]]
+                                    for i in range(nodes)) / nodes) for j in range(nodes)]
+            expected = sum(h) / nodes @ out_w[member] + out_b[member]
+            torch.testing.assert_close(out[member, t], expected)
+
+
 def test_product_of_categoricals_equals_a_direct_computation():
     logits = torch.tensor([[[[0.0, 1.0, 2.0]], [[1.0, 0.0, -1.0]]]])  # 1 task, 2 transitions, 1 edge, 3 types
     p1, p2 = torch.softmax(logits[0, 0, 0], 0), torch.softmax(logits[0, 1, 0], 0)
