@@ -212,3 +212,35 @@ def test_update_equals_oysters_take_step():
     for (name, a), b in zip(ours.state_dict().items(), theirs.state_dict().values()):
         torch.testing.assert_close(a, b, msg=name)
         assert not torch.equal(a, start[name]), name
+
+
+def test_each_tasks_buffers_hold_only_that_tasks_transitions():
+    """After collection over the vector env, every reward in task i's replay and encoder buffers
+    is PointGoal's −‖p' − g_i‖ for task i's own goal (and not its neighbour's), and within an
+    episode each transition starts where the previous one ended."""
+    env_id = "mtbench/PointGoal-v0"
+    cfg = make_config(env_id, "smoke")
+    algo = PEARL(env_id, cfg, seed=3)
+    try:
+        algo.initial_collection()
+        for _ in range(3):
+            algo.collect_iteration()
+        checked = 0
+        for buffers in (algo.replay, algo.enc_replay):
+            for i, task in enumerate(algo.train_tasks):
+                b = buffers[i]
+                if b.size == 0:
+                    continue
+                next_xy, rewards = b.data["next_obs"][:b.size, :2], b.data["rewards"][:b.size, 0]
+                own = -np.linalg.norm(next_xy - np.array(task.params["goal"]), axis=1)
+                other_goal = algo.train_tasks[(i + 1) % len(algo.train_tasks)].params["goal"]
+                other = -np.linalg.norm(next_xy - np.array(other_goal), axis=1)
+                np.testing.assert_allclose(rewards, own, atol=1e-5)
+                assert np.abs(rewards - other).max() > 1e-3
+                obs, next_obs = b.data["obs"][:b.size], b.data["next_obs"][:b.size]
+                within = [t for t in range(b.size - 1) if (t + 1) % cfg.max_path_length]
+                np.testing.assert_allclose(next_obs[within], obs[[t + 1 for t in within]])
+                checked += 1
+        assert checked > len(algo.train_tasks)
+    finally:
+        algo.close()
