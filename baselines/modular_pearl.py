@@ -300,6 +300,18 @@ def structure_type_mutual_information(types: list[str], structures: np.ndarray) 
     return float(sum(c / n * math.log((c / n) / (p_type[t] * p_struct[k])) for (t, k), c in joint.items()))
 
 
+def chance_mutual_information(types: list[str], structures: np.ndarray, permutations: int = 32, seed: int = 0) -> float:
+    """The mean of :func:`structure_type_mutual_information` over random reassignments of the types
+    to the tasks: what the plug-in estimate reads when structures say nothing about types.
+
+    With 150 tasks and up to 16 structures that is about 0.05 nats, not 0, so an estimate has to
+    be read against it.
+    """
+    rng = np.random.default_rng(seed)
+    return float(np.mean([structure_type_mutual_information(list(rng.permutation(types)), structures)
+                          for _ in range(permutations)]))
+
+
 # -------------------------------------------------------------------------------------- algorithm
 class ModularPEARL(PEARL):
     """PEARL's algorithm with graph-structured task codes; a code row is [z, structure as floats]."""
@@ -392,6 +404,7 @@ class ModularPEARL(PEARL):
             "anneal_improving": s.improving / s.proposals if s.proposals else math.nan,
             "anneal_structures_changed": float((self.structures != before).any(dim=1).float().mean()),
             "anneal_structure_type_mi": structure_type_mutual_information(types, self.structures.numpy()),
+            "anneal_structure_type_mi_chance": chance_mutual_information(types, self.structures.numpy(), seed=it),
         })
         return out
 
@@ -451,5 +464,5 @@ class ModularPEARL(PEARL):
 
 STAT_NAMES = ("loss_qf", "loss_vf", "loss_policy", "loss_kl", "latent_z_mean_abs", "latent_z_var", "loss_graph",
               "anneal_proposal_entropy", "anneal_target_rate", "anneal_temperature", "anneal_accept_worse", "anneal_improving",
-              "anneal_structures_changed", "anneal_structure_type_mi")
+              "anneal_structures_changed", "anneal_structure_type_mi", "anneal_structure_type_mi_chance")
 plugin = AgentPlugin("modular-pearl", ModularPEARL, make_config, ModularPEARLConfig, STAT_NAMES)

@@ -208,17 +208,24 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
         axes[1].plot(it, run.column("anneal_accept_worse"), color=c, label=name, alpha=0.8)
         axes[1].plot(it, run.column("anneal_target_rate"), ":", color=c, alpha=0.8)
         axes[2].plot(it, run.column("anneal_structure_type_mi"), color=c, label=name, alpha=0.8)
+        if "anneal_structure_type_mi_chance" in run.progress:
+            axes[2].plot(it, run.column("anneal_structure_type_mi_chance"), ":", color=c, alpha=0.8)
     axes[0].set_yscale("log")
     axes[0].set_ylabel("training temperature τ (loss units)")
     axes[1].set_yscale("log")
     axes[1].set_ylabel("acceptance rate of worse proposals")
     axes[2].set_ylabel("I(task type; structure) (nats)")
-    for ax, title in zip(axes, ("Temperature", "Accepted worse proposals (dotted: target)", "Structure separates types")):
+    chance = any("anneal_structure_type_mi_chance" in run.progress for _, _, run in runs)
+    titles = ("Temperature", "Accepted worse proposals (dotted: target)",
+              "Structure separates types" + (" (dotted: chance)" if chance else ""))
+    for ax, title in zip(axes, titles):
         ax.set_xlabel("iteration")
         ax.set_title(title)
         _legend(ax)
     _save(fig, path)
     return ("Modular PEARL's training temperature, the rate at which worse proposals were accepted "
             "against its target (dotted), and the mutual information between a train task's type and "
-            "its persistent structure (log 2 = 0.69 nats means two types fully separated). One line "
+            "its persistent structure (log 2 = 0.69 nats means two types fully separated), dotted: the "
+            "same estimate with the types shuffled across tasks, what it reads when structures carry "
+            "nothing about types (runs made before this was logged have no dotted line). One line "
             "per seed.")

@@ -8,7 +8,8 @@ import torch
 
 from baselines import modular_pearl
 from baselines.modular_pearl import (AnnealStats, ModularPEARL, anneal_step, make_config,
-                                     structure_type_mutual_information, temperature_for_rate)
+                                     structure_type_mutual_information, temperature_for_rate,
+                                     chance_mutual_information)
 from baselines.networks import GraphEnsemble, product_of_categoricals
 
 
@@ -174,6 +175,19 @@ def test_mutual_information_between_types_and_structures():
     assert structure_type_mutual_information(types, np.array([[0, 1], [0, 1], [1, 1], [1, 1]])) == \
         pytest.approx(math.log(2))
     assert structure_type_mutual_information(types, np.array([[0], [1], [0], [1]])) == pytest.approx(0.0)
+
+
+def test_chance_mutual_information_is_the_estimators_reading_without_any_dependence():
+    types = ["dir", "goal"] * 75
+    rng = np.random.default_rng(0)
+    independent = rng.integers(2, size=(150, 4))  # 16 structures, unrelated to the types
+    chance = chance_mutual_information(types, independent)
+    # The plug-in bias for independent variables: about (16 - 1)(2 - 1) / (2 * 150) = 0.05 nats.
+    assert 0.02 < chance < 0.09
+    assert chance_mutual_information(types, independent, seed=1) != chance
+    separated = np.array([[0, 0, 0, 0] if t == "dir" else [1, 1, 1, 1] for t in types])
+    assert structure_type_mutual_information(types, separated) == pytest.approx(math.log(2))
+    assert chance_mutual_information(types, separated) < 0.02
 
 
 def test_config_family_defaults_and_errors():
