@@ -87,22 +87,25 @@ def _raw(run: RunData) -> RunData:
     return RunData(run.path, run.algo, run.env, run.seed, run.preset, run.config, run.progress, run.evals, None)
 
 
+def improvement_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """P(X > Y) with a 95% stratified-bootstrap interval (seeds resampled within each task)."""
+    rng = np.random.default_rng(0)
+    boot = []
+    for _ in range(1000):
+        xi = x[rng.integers(0, len(x), (len(x), x.shape[1])), np.arange(x.shape[1])]
+        yi = y[rng.integers(0, len(y), (len(y), y.shape[1])), np.arange(y.shape[1])]
+        boot.append(probability_of_improvement(xi, yi))
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return probability_of_improvement(x, y), float(lo), float(hi)
+
+
 def improvement_table(groups: figures.Groups) -> Block | None:
     rows = []
     for setting, by_label in groups.items():
         for a, b in itertools.combinations(sorted(by_label), 2):
             if len(by_label[a]) < 2 or len(by_label[b]) < 2:  # as the findings: no comparison from one seed
                 continue
-            x, _ = score_matrix(by_label[a], None)
-            y, _ = score_matrix(by_label[b], None)
-            p = probability_of_improvement(x, y)
-            rng = np.random.default_rng(0)
-            boot = []
-            for _ in range(1000):
-                xi = x[rng.integers(0, len(x), (len(x), x.shape[1])), np.arange(x.shape[1])]
-                yi = y[rng.integers(0, len(y), (len(y), y.shape[1])), np.arange(y.shape[1])]
-                boot.append(probability_of_improvement(xi, yi))
-            lo, hi = np.percentile(boot, [2.5, 97.5])
+            p, lo, hi = improvement_with_ci(score_matrix(by_label[a], None)[0], score_matrix(by_label[b], None)[0])
             rows.append((setting, a, b, f"{p:.3f} [{lo:.3f}, {hi:.3f}]"))
     if not rows:
         return None
@@ -157,11 +160,15 @@ def findings(groups: figures.Groups) -> list[str]:
             x, _ = score_matrix(by_label[a], None)
             y, _ = score_matrix(by_label[b], None)
             (xa, xlo, xhi), (ya, ylo, yhi) = ((iqm(m), *stratified_bootstrap_ci(m, iqm)) for m in (x, y))
+            p, plo, phi = improvement_with_ci(x, y)
+            poi = f"P({a} > {b}) = {p:.3f} [{plo:.3f}, {phi:.3f}]"
+            poi += ", an interval that includes 0.5" if plo <= 0.5 <= phi else ""
             if xlo > yhi or ylo > xhi:
                 winner = a if xa > ya else b
-                out.append(f"{setting}: {winner} is ahead of {b if winner == a else a} (IQM intervals do not overlap).")
+                out.append(f"{setting}: {winner} is ahead of {b if winner == a else a} (IQM intervals do not overlap); "
+                           f"{poi}.")
             else:
-                out.append(f"{setting}: no clear difference between {a} and {b} (IQM intervals overlap).")
+                out.append(f"{setting}: no clear difference between {a} and {b} (IQM intervals overlap); {poi}.")
     return out
 
 

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 import warnings
 
 import numpy as np
@@ -91,6 +92,9 @@ def test_scores_are_normalised_per_task_and_findings_state_the_gaps(runs):
     text = " ".join(findings(groups))
     assert "pearl: by type, dir" in text and "dir is favoured" in text
     assert "[balanced]: pearl is ahead of modular-pearl" in text
+    # ... with the probability of improvement beside it, whose interval is far from 0.5 here.
+    poi = re.search(r"P\(modular-pearl > pearl\) = ([0-9.]+) \[([0-9.]+), ([0-9.]+)\]", text)
+    assert poi and float(poi.group(3)) < 0.5 and "includes 0.5" not in text
 
 
 def test_runs_of_different_configs_are_different_agents(tmp_path):
