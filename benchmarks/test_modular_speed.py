@@ -24,10 +24,10 @@ STEPS = {"fast": 100, "paper": 20}
 ROUNDS = 5
 
 
-def composed_iteration_time(runs: list[dict], steps_per_iteration: int, steps: int) -> float:
-    collect = statistics.median(r["time_collect_s"] for r in runs)
-    per_step = statistics.median(r["time_train_s"] / steps for r in runs)
-    return collect + steps_per_iteration * per_step
+def collect_and_step_times(runs: list[dict], steps: int) -> tuple[float, float]:
+    """Median collection time and median time per gradient step of iterations of ``steps`` steps."""
+    return (statistics.median(r["time_collect_s"] for r in runs),
+            statistics.median(r["time_train_s"] / steps for r in runs))
 
 
 @pytest.mark.parametrize("preset", sorted(STEPS))
@@ -49,9 +49,8 @@ def test_modular_iteration_vs_pearl_iteration(benchmark, preset):
     finally:
         ours.close()
         reference.close()
-    times = {key: composed_iteration_time(r, steps_per_iteration, steps) for key, r in runs.items()}
-    parts = {key: (statistics.median(x["time_collect_s"] for x in r), statistics.median(x["time_train_s"] / steps for x in r))
-             for key, r in runs.items()}
+    parts = {key: collect_and_step_times(r, steps) for key, r in runs.items()}
+    times = {key: collect + steps_per_iteration * per_step for key, (collect, per_step) in parts.items()}
     ratio = times["ours"] / times["reference"]
     step_ratio = parts["ours"][1] / parts["reference"][1]
     collect_ratio = parts["ours"][0] / parts["reference"][0]
