@@ -298,7 +298,7 @@ def _sampler(low, high):
 def task_distribution(benchmark: str, types=None, seed: int = 0) -> TaskDistribution:
     """The fixed splits of ``benchmark`` (optionally only some of its types), from Meta-World's goals.
 
-    Made once per process for each arguments (ML45's 5000 tasks take 0.15 s; a vector env makes
+    Made once per process for each set of arguments (ML45's 5000 tasks take 0.15 s; a vector env makes
     one env per sub-env); the distribution and its tasks are immutable values.
     """
     return _task_distribution(benchmark, None if types is None else tuple(types), seed)
