@@ -70,7 +70,7 @@ import torch
 
 from baselines import pearl
 from baselines.networks import ContextEncoder, GraphEncoder, GraphEnsemble, tanh_gaussian
-from baselines.pearl import PEARL, PEARLConfig, encoder_input, encoder_input_size, product_of_gaussians
+from baselines.pearl import PEARL, adam, PEARLConfig, encoder_input, encoder_input_size, product_of_gaussians
 from baselines.runner import AgentPlugin
 
 
@@ -330,7 +330,7 @@ class ModularPEARL(PEARL):
 
     def make_agent(self, generator: torch.Generator):
         agent = ModularPEARLAgent(self.obs_dim, self.act_dim, self.cfg, generator)
-        self.graph_opt = torch.optim.Adam(agent.graph_encoder.parameters(), lr=self.cfg.graph_lr)
+        self.graph_opt = adam(agent.graph_encoder.parameters(), self.cfg.graph_lr)
         return agent, pearl.Optimizers.create(agent, self.cfg)
 
     # Codes: [z (latent_size, or nothing), structure (edges, as floats)].

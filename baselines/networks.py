@@ -63,7 +63,7 @@ class Ensemble(nn.Module):
         for i, (w, b) in enumerate(zip(weights, biases)):
             h = torch.baddbmm(b, h, w)
             if i < n - 1:
-                h = F.relu(h)
+                h = F.relu(h, inplace=True)  # baddbmm's backward does not need its output
         return h
 
     def frozen_params(self) -> list[torch.Tensor]:
@@ -85,7 +85,7 @@ class TanhGaussianPolicy(nn.Module):
 
     def forward(self, x: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
         """(action, mean, log_std, log_prob, pre_tanh) for inputs x of shape (n, input_size)."""
-        h = F.relu(self.trunk(x))
+        h = F.relu(self.trunk(x), inplace=True)
         return tanh_gaussian(self.heads(h)[0], self.action_size, deterministic, generator)
 
 
@@ -171,7 +171,7 @@ class GraphEnsemble(nn.Module):
         in_w, in_b, edge_w, edge_b, out_w, out_b = self.params() if params is None else params
         t, b, _ = x.shape
         k, n, h_size = self.k, self.nodes, self.node_size
-        h = F.relu(torch.baddbmm(in_b, x.reshape(1, t * b, -1).expand(k, -1, -1), in_w))  # (k, T·B, H)
+        h = F.relu(torch.baddbmm(in_b, x.reshape(1, t * b, -1).expand(k, -1, -1), in_w), inplace=True)  # (k, T·B, H)
         h = h.reshape(k * t, b, h_size)  # every node holds these same features before the first layer
         types = structures.reshape(-1)  # edge (t, i, j) at t·N² + i·N + j
         for layer, (w, bias) in enumerate(zip(edge_w, edge_b)):
@@ -181,11 +181,11 @@ class GraphEnsemble(nn.Module):
                 # All nodes are equal, so node j's input is (mean_i W_{e_ij}) h: an H × N·H
                 # matrix instead of the N·H × N·H block matrix, 1/N of the multiply-adds.
                 m = w_edges.mean(dim=2).transpose(2, 3).reshape(k * t, h_size, n * h_size)
-                h = F.relu(torch.baddbmm(node_bias, h, m))
+                h = F.relu(torch.baddbmm(node_bias, h, m), inplace=True)
             else:
                 # block (i, j) of group t is W_{e_tij}; the 1/N of the mean is the matmul's alpha
                 blocks = w_edges.transpose(3, 4).reshape(k * t, n * h_size, n * h_size)
-                h = F.relu(torch.baddbmm(node_bias, h, blocks, alpha=1.0 / n))
+                h = F.relu(torch.baddbmm(node_bias, h, blocks, alpha=1.0 / n), inplace=True)
         pooled = h.reshape(k, t * b, n, h_size).mean(dim=2)
         return torch.baddbmm(out_b, pooled, out_w).reshape(k, t, b, -1)
 

@@ -371,6 +371,11 @@ def policy_loss(log_pi: torch.Tensor, min_q_new: torch.Tensor, mean: torch.Tenso
 
 
 # ----------------------------------------------------------------------------------------- update
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam as oyster's, with torch's fused kernel (one pass over each parameter, not a dozen ops)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
 @dataclass
 class Optimizers:
     policy: torch.optim.Adam
@@ -380,10 +385,9 @@ class Optimizers:
 
     @classmethod
     def create(cls, agent: PEARLAgent, cfg: PEARLConfig) -> Optimizers:
-        return cls(torch.optim.Adam(agent.policy.parameters(), lr=cfg.policy_lr),
-                   torch.optim.Adam(agent.qf.parameters(), lr=cfg.qf_lr),
-                   torch.optim.Adam(agent.vf.parameters(), lr=cfg.vf_lr),
-                   None if agent.encoder is None else torch.optim.Adam(agent.encoder.parameters(), lr=cfg.context_lr))
+        return cls(adam(agent.policy.parameters(), cfg.policy_lr), adam(agent.qf.parameters(), cfg.qf_lr),
+                   adam(agent.vf.parameters(), cfg.vf_lr),
+                   None if agent.encoder is None else adam(agent.encoder.parameters(), cfg.context_lr))
 
     def _named(self) -> dict:
         return {name: getattr(self, name) for name in ("policy", "qf", "vf", "context") if getattr(self, name) is not None}

@@ -132,7 +132,7 @@ def test_update_steps_per_second_vs_oyster(benchmark, precision):
         for _ in range(n):
             reference(obs, actions, rewards, next_obs, terms, context)
 
-    ours_rate, oyster_rate = interleaved_rates(ours, oyster, steps=10, rounds=3)
+    ours_rate, oyster_rate = interleaved_rates(ours, oyster, steps=10, rounds=5)
     ratio = ours_rate / oyster_rate
     target = 2.0 if precision == "fp32" else 4.0
     benchmark.extra_info.update(steps_per_s=round(ours_rate, 2), oyster_steps_per_s=round(oyster_rate, 2),
