@@ -9,11 +9,13 @@ any machine. Run: ``make bench``.
 """
 
 import copy
+import time
 
 import pytest
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
 
 from baselines.pearl import Optimizers, PEARLAgent, PEARLConfig, update
 from benchmarks.speed import interleaved_rates
@@ -135,8 +137,32 @@ def test_update_steps_per_second_vs_oyster(benchmark, precision):
     ours_rate, oyster_rate = interleaved_rates(ours, oyster, steps=10, rounds=5)
     ratio = ours_rate / oyster_rate
     target = 2.0 if precision == "fp32" else 4.0
+    # The matmul bound: if every matmul of our step ran at the rate of the step's largest matmul
+    # (4096 x 300 x 300, timed in a tight loop) and nothing else took any time.
+    ours_flops, oyster_flops = step_flops(lambda: ours(1)), step_flops(lambda: oyster(1))
+    ceiling = matmul_rate(torch.bfloat16 if precision == "bf16" else torch.float32) / ours_flops / oyster_rate
     benchmark.extra_info.update(steps_per_s=round(ours_rate, 2), oyster_steps_per_s=round(oyster_rate, 2),
-                                ratio=round(ratio, 3), target=target)
+                                ratio=round(ratio, 3), target=target, gflop_per_step=round(ours_flops / 1e9, 2),
+                                oyster_gflop_per_step=round(oyster_flops / 1e9, 2), matmul_bound_ratio=round(ceiling, 2))
     benchmark.pedantic(ours, args=(2,), rounds=1, iterations=1)
     print(f"\nPEARL update {precision}: {ours_rate:.2f} steps/s, oyster-style {oyster_rate:.2f} steps/s, "
-          f"ratio {ratio:.2f} (target {target})")
+          f"ratio {ratio:.2f} (target {target}); {ours_flops / 1e9:.1f} against {oyster_flops / 1e9:.1f} GFLOP a step, "
+          f"matmul bound on the ratio {ceiling:.2f}")
+
+
+def step_flops(step) -> float:
+    """Floating-point operations of one call of ``step``, as torch's FLOP counter counts them (matmuls)."""
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return float(counter.get_total_flops())
+
+
+def matmul_rate(dtype: torch.dtype, n: int = 30) -> float:
+    """FLOP/s of a (4096 x 300) @ (300 x 300) matmul in a tight loop: about the best these sizes get."""
+    x, w = torch.randn(4096, 300, dtype=dtype), torch.randn(300, 300, dtype=dtype)
+    for _ in range(3):
+        x @ w
+    start = time.perf_counter()
+    for _ in range(n):
+        x @ w
+    return n * 2 * 4096 * 300 * 300 / (time.perf_counter() - start)
