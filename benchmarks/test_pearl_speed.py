@@ -166,3 +166,32 @@ def matmul_rate(dtype: torch.dtype, n: int = 30) -> float:
     for _ in range(n):
         x @ w
     return n * 2 * 4096 * 300 * 300 / (time.perf_counter() - start)
+
+
+def test_fast_preset_update_bf16_vs_fp32(benchmark):
+    """At the ``fast`` preset's sizes (WheelDir: 128-wide networks, meta-batch 8, one thread), bf16 against fp32."""
+    if not _has_fast_bf16():
+        pytest.skip("this CPU has neither AMX nor AVX-512 BF16: bfloat16 matmul is emulated and far slower than fp32")
+    from baselines.pearl import make_config
+    torch.set_num_threads(1)
+    obs_dim, act_dim = 29, 2  # mtbench/WheelDir-v0
+    cfgs = {p: make_config("mtbench/WheelDir-v0", "fast", {"precision": p}) for p in ("bf16", "fp32")}
+    c = cfgs["fp32"]
+    g = torch.Generator().manual_seed(0)
+    t, b = c.meta_batch, c.batch_size
+    batch = {"obs": torch.randn(t, b, obs_dim, generator=g), "actions": torch.rand(t, b, act_dim, generator=g) * 2 - 1,
+             "rewards": torch.randn(t, b, 1, generator=g), "next_obs": torch.randn(t, b, obs_dim, generator=g),
+             "terminals": torch.zeros(t, b, 1)}
+    context = torch.randn(t, c.embedding_batch_size, obs_dim + act_dim + 1, generator=g)
+    steps = {}
+    for precision, cfg in cfgs.items():
+        agent = PEARLAgent(obs_dim, act_dim, cfg, torch.Generator().manual_seed(0))
+        opt = Optimizers.create(agent, cfg)
+        steps[precision] = lambda n, agent=agent, opt=opt, cfg=cfg: [update(agent, opt, cfg, batch, context, g)
+                                                                      for _ in range(n)]
+    bf16_rate, fp32_rate = interleaved_rates(steps["bf16"], steps["fp32"], steps=50, rounds=5)
+    benchmark.extra_info.update(bf16_steps_per_s=round(bf16_rate, 1), fp32_steps_per_s=round(fp32_rate, 1),
+                                ratio=round(bf16_rate / fp32_rate, 3))
+    benchmark.pedantic(steps["bf16"], args=(5,), rounds=1, iterations=1)
+    print(f"\nfast preset update: bf16 {bf16_rate:.1f} steps/s, fp32 {fp32_rate:.1f} steps/s, "
+          f"ratio {bf16_rate / fp32_rate:.2f}")
