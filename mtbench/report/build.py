@@ -169,6 +169,34 @@ def findings(groups: figures.Groups) -> list[str]:
                            f"{poi}.")
             else:
                 out.append(f"{setting}: no clear difference between {a} and {b} (IQM intervals overlap); {poi}.")
+    return out + reward_mode_findings(groups)
+
+
+def reward_mode_findings(groups: figures.Groups) -> list[str]:
+    """One agent on one env under two reward modes: oracle-normalised scores compared, overall and by type.
+
+    Each mode's scores are normalised with that mode's own oracle and random returns per task, so
+    they share a scale: 0 is random and 1 the oracle under either reward.
+    """
+    by_env: dict[tuple[str, str], dict[str, list[RunData]]] = {}
+    for by_label in groups.values():
+        for label, runs in by_label.items():
+            if len(runs) >= 2 and all(r.references for r in runs):
+                by_env.setdefault((runs[0].env.removeprefix("mtbench/"), label), {})[runs[0].reward_mode] = runs
+    out = []
+    for (env, label), by_mode in sorted(by_env.items()):
+        for a, b in itertools.combinations(sorted(by_mode), 2):
+            parts = []
+            for task_type in (None, *by_mode[a][0].types()):
+                x, _ = score_matrix(by_mode[a], task_type)
+                y, _ = score_matrix(by_mode[b], task_type)
+                (xa, xlo, xhi), (ya, ylo, yhi) = ((iqm(m), *stratified_bootstrap_ci(m, iqm)) for m in (x, y))
+                p, plo, phi = improvement_with_ci(x, y)
+                gap = "intervals overlap" if xlo <= yhi and ylo <= xhi else "intervals apart"
+                parts.append(f"{task_type or 'all tasks'}: {a} {xa:.3f} [{xlo:.3f}, {xhi:.3f}] against {b} {ya:.3f} "
+                             f"[{ylo:.3f}, {yhi:.3f}] ({gap}), P({a} > {b}) = {p:.3f} [{plo:.3f}, {phi:.3f}]")
+            out.append(f"{env}, {label}, {a} against {b} reward (each normalised with its own oracle and random "
+                       f"returns): " + "; ".join(parts) + ".")
     return out
 
 

@@ -167,3 +167,19 @@ def test_final_table_gives_the_success_rate_where_tasks_have_one(tmp_path):
     goal_row = next(line for line in text.splitlines() if line.startswith("| WheelDirGoal-v0 [balanced] | pearl | goal |"))
     dir_row = next(line for line in text.splitlines() if line.startswith("| WheelDirGoal-v0 [balanced] | pearl | dir |"))
     assert goal_row.endswith("| 50% |") and dir_row.endswith("|  |")
+
+
+def test_reward_modes_of_one_agent_are_compared_on_normalised_scores(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(3):
+        write_run(root, f"balanced-s{seed}", seed=seed, level=0.6, goal_gap=0.4)
+        write_run(root, f"original-s{seed}", seed=seed, level=0.1, config={"reward_mode": "original"})
+    write_run(root, "other-agent", algo="modular-pearl", level=0.3, config={"reward_mode": "original"})
+    text = [f for f in findings(group(load_runs([root]))) if "against original reward" in f]
+    assert len(text) == 1  # one agent with seeds in both modes; a single-seed agent is not compared
+    line = text[0]
+    assert line.startswith("WheelDirGoal-v0, pearl, balanced against original reward")
+    overall = re.search(r"all tasks: balanced ([0-9.]+) .* against original ([0-9.-]+) .*\(intervals apart\), "
+                        r"P\(balanced > original\) = ([0-9.]+)", line.split(";")[0])
+    assert overall and float(overall.group(1)) > 0.35 > float(overall.group(2)) and float(overall.group(3)) > 0.9
+    assert re.search(r"; dir: balanced 0\.(59|60)\d", line) and re.search(r"; goal: balanced 0\.(19|20)\d", line)
