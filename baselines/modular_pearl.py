@@ -70,7 +70,7 @@ import torch
 
 from baselines import pearl
 from baselines.networks import ContextEncoder, GraphEncoder, GraphEnsemble, tanh_gaussian
-from baselines.pearl import PEARL, adam, PEARLConfig, encoder_input, encoder_input_size, product_of_gaussians
+from baselines.pearl import PEARL, PEARLConfig, adam, encoder_input, encoder_input_size, product_of_gaussians
 from baselines.runner import AgentPlugin
 
 

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from baselines.pearl import Optimizers, PEARLAgent, PEARLConfig, update
+from baselines.pearl import Optimizers, PEARLAgent, PEARLConfig, make_config, update
 from benchmarks.speed import interleaved_rates
 
 OBS, ACT, T, B, E, L = 20, 6, 16, 256, 100, 5
@@ -172,7 +172,6 @@ def test_fast_preset_update_bf16_vs_fp32(benchmark):
     """At the ``fast`` preset's sizes (WheelDir: 128-wide networks, meta-batch 8, one thread), bf16 against fp32."""
     if not _has_fast_bf16():
         pytest.skip("this CPU has neither AMX nor AVX-512 BF16: bfloat16 matmul is emulated and far slower than fp32")
-    from baselines.pearl import make_config
     torch.set_num_threads(1)
     obs_dim, act_dim = 29, 2  # mtbench/WheelDir-v0
     cfgs = {p: make_config("mtbench/WheelDir-v0", "fast", {"precision": p}) for p in ("bf16", "fp32")}
