@@ -10,8 +10,9 @@ What is oyster's, unchanged: a context encoder (MLP 200-200-200) giving one Gaus
 loss plus that KL; SAC with a tanh-Gaussian policy, twin Q and V with a soft target, 300-300-300
 MLPs with rlkit's initialisation, Adam at 3e-4 (torch's fused kernel: the same update), reward
 scale 5, policy mean and log-std regularisation 1e-3; the update order of
-``PEARLSoftActorCritic._take_step`` (Q and encoder step first, then min-Q of the fresh actions under the *updated* Q for the V target and the policy
-loss); per-task replay buffers for the RL batch and encoder buffers cleared per task before each
+``PEARLSoftActorCritic._take_step`` (Q and encoder step first, then min-Q of the fresh actions
+under the *updated* Q for the V target and the policy loss); per-task replay buffers for the RL
+batch and encoder buffers cleared per task before each
 collection, so the encoder's context is the task's most recent prior-z data; collection and the
 meta-test protocol of ``rl_algorithm.py`` (see :mod:`baselines.sampler`); per-env config
 overrides from ``configs/*.json``.
