@@ -99,6 +99,11 @@ def improvement_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float, flo
     return probability_of_improvement(x, y), float(lo), float(hi)
 
 
+def _pairwise(x: np.ndarray, y: np.ndarray) -> tuple[tuple[float, float, float], ...]:
+    """(IQM, CI low, CI high) of each score matrix, and P(X > Y) with its interval."""
+    return (iqm(x), *stratified_bootstrap_ci(x, iqm)), (iqm(y), *stratified_bootstrap_ci(y, iqm)), improvement_with_ci(x, y)
+
+
 def improvement_table(groups: figures.Groups) -> Block | None:
     rows = []
     for setting, by_label in groups.items():
@@ -159,8 +164,7 @@ def findings(groups: figures.Groups) -> list[str]:
                 continue
             x, _ = score_matrix(by_label[a], None)
             y, _ = score_matrix(by_label[b], None)
-            (xa, xlo, xhi), (ya, ylo, yhi) = ((iqm(m), *stratified_bootstrap_ci(m, iqm)) for m in (x, y))
-            p, plo, phi = improvement_with_ci(x, y)
+            (xa, xlo, xhi), (ya, ylo, yhi), (p, plo, phi) = _pairwise(x, y)
             poi = f"P({a} > {b}) = {p:.3f} [{plo:.3f}, {phi:.3f}]"
             poi += ", an interval that includes 0.5" if plo <= 0.5 <= phi else ""
             if xlo > yhi or ylo > xhi:
@@ -190,8 +194,7 @@ def reward_mode_findings(groups: figures.Groups) -> list[str]:
             for task_type in (None, *by_mode[a][0].types()):
                 x, _ = score_matrix(by_mode[a], task_type)
                 y, _ = score_matrix(by_mode[b], task_type)
-                (xa, xlo, xhi), (ya, ylo, yhi) = ((iqm(m), *stratified_bootstrap_ci(m, iqm)) for m in (x, y))
-                p, plo, phi = improvement_with_ci(x, y)
+                (xa, xlo, xhi), (ya, ylo, yhi), (p, plo, phi) = _pairwise(x, y)
                 gap = "intervals overlap" if xlo <= yhi and ylo <= xhi else "intervals apart"
                 parts.append(f"{task_type or 'all tasks'}: {a} {xa:.3f} [{xlo:.3f}, {xhi:.3f}] against {b} {ya:.3f} "
                              f"[{ylo:.3f}, {yhi:.3f}] ({gap}), P({a} > {b}) = {p:.3f} [{plo:.3f}, {phi:.3f}]")
