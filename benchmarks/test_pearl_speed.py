@@ -194,3 +194,63 @@ def test_fast_preset_update_bf16_vs_fp32(benchmark):
     benchmark.pedantic(steps["bf16"], args=(5,), rounds=1, iterations=1)
     print(f"\nfast preset update: bf16 {bf16_rate:.1f} steps/s, fp32 {fp32_rate:.1f} steps/s, "
           f"ratio {bf16_rate / fp32_rate:.2f}")
+
+
+def _median_ms(fn, n: int = 30, rounds: int = 5) -> float:
+    fn()
+    times = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(n):
+            fn()
+        times.append((time.perf_counter() - start) / n * 1e3)
+    return sorted(times)[rounds // 2]
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_where_an_update_goes(benchmark, precision):
+    """What the paper-size update spends its time on, against the cost of its biggest matmul.
+
+    Prints the share of the step's operator time in matmul kernels (torch.profiler self time of
+    bmm/baddbmm/mm/addmm; a baddbmm's bias broadcast counts as not matmul), the step in units of
+    one 4096 x 300 x 300 matmul against its FLOPs in those units, and the cost of two memory-bound
+    kernels in the same units: the Q heads' 300 -> 1 output layer and a ReLU over a Q layer's
+    activations. Ratios measured in one run; nothing is asserted.
+    """
+    if precision == "bf16" and not _has_fast_bf16():
+        pytest.skip("this CPU has neither AMX nor AVX-512 BF16: bfloat16 matmul is emulated and far slower than fp32")
+    from torch.profiler import ProfilerActivity, profile
+
+    torch.set_num_threads(2)
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    obs, actions, rewards, next_obs, terms, context = synthetic()
+    cfg = PEARLConfig(precision=precision, embedding_batch_size=E, embedding_mini_batch_size=E)
+    gen = torch.Generator().manual_seed(0)
+    agent = PEARLAgent(OBS, ACT, cfg, gen)
+    opt = Optimizers.create(agent, cfg)
+    batch = {"obs": obs, "actions": actions, "rewards": rewards, "next_obs": next_obs, "terminals": terms}
+
+    def step():
+        update(agent, opt, cfg, batch, context, gen)
+
+    x, w = torch.randn(4096, 300, dtype=dtype), torch.randn(300, 300, dtype=dtype)
+    h, w_out, b_out = torch.randn(2, 4096, 300, dtype=dtype), torch.randn(2, 300, 1, dtype=dtype), torch.zeros(2, 1, 1, dtype=dtype)
+    big = _median_ms(lambda: x @ w)
+    step_ms = _median_ms(step, n=5)
+    out_layer = _median_ms(lambda: torch.baddbmm(b_out, h, w_out))
+    relu = _median_ms(lambda: h.relu_())
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(3):
+            step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    matmul = sum(e.self_cpu_time_total for e in events if e.key in ("aten::bmm", "aten::baddbmm", "aten::mm", "aten::addmm"))
+    flops = step_flops(step) / (2 * 4096 * 300 * 300)
+    figures = dict(matmul_share=round(matmul / total, 3), step_in_big_matmuls=round(step_ms / big, 1),
+                   flops_in_big_matmuls=round(flops, 1), output_layer_in_big_matmuls=round(out_layer / big, 2),
+                   relu_in_big_matmuls=round(relu / big, 2))
+    benchmark.extra_info.update(figures)
+    benchmark.pedantic(step, rounds=1, iterations=1)
+    print(f"\nPEARL update {precision}: {100 * matmul / total:.0f}% of operator time in matmul kernels; a step costs "
+          f"{step_ms / big:.1f} big (4096x300x300) matmuls and does the FLOPs of {flops:.1f}; a 300->1 output layer "
+          f"(2 heads) costs {out_layer / big:.2f} of one, a ReLU over (2, 4096, 300) {relu / big:.2f}")
