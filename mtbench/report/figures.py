@@ -40,7 +40,7 @@ def _legend(ax) -> None:
     if len(ax.get_legend_handles_labels()[1]) <= 3:
         ax.legend(fontsize=8)
     else:
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
 
 
 def _save(fig, path: Path) -> None:
