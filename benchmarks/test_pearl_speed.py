@@ -105,6 +105,17 @@ def synthetic():
             torch.randn(T, E, OBS + ACT + 1, generator=g))
 
 
+def paper_update(precision: str):
+    """One mtbench PEARL update at the paper preset's sizes on the synthetic buffers, as a call."""
+    obs, actions, rewards, next_obs, terms, context = synthetic()
+    cfg = PEARLConfig(precision=precision, embedding_batch_size=E, embedding_mini_batch_size=E)
+    gen = torch.Generator().manual_seed(0)
+    agent = PEARLAgent(OBS, ACT, cfg, gen)
+    opt = Optimizers.create(agent, cfg)
+    batch = {"obs": obs, "actions": actions, "rewards": rewards, "next_obs": next_obs, "terminals": terms}
+    return lambda: update(agent, opt, cfg, batch, context, gen)
+
+
 def _has_fast_bf16() -> bool:
     try:
         flags = open("/proc/cpuinfo").read()
@@ -119,16 +130,12 @@ def test_update_steps_per_second_vs_oyster(benchmark, precision):
         pytest.skip("this CPU has neither AMX nor AVX-512 BF16: bfloat16 matmul is emulated and far slower than fp32")
     torch.set_num_threads(2)
     obs, actions, rewards, next_obs, terms, context = synthetic()
-    cfg = PEARLConfig(precision=precision, embedding_batch_size=E, embedding_mini_batch_size=E)
-    gen = torch.Generator().manual_seed(0)
-    agent = PEARLAgent(OBS, ACT, cfg, gen)
-    opt = Optimizers.create(agent, cfg)
-    batch = {"obs": obs, "actions": actions, "rewards": rewards, "next_obs": next_obs, "terminals": terms}
+    step = paper_update(precision)
     reference = OysterStep()
 
     def ours(n):
         for _ in range(n):
-            update(agent, opt, cfg, batch, context, gen)
+            step()
 
     def oyster(n):
         for _ in range(n):
@@ -223,16 +230,7 @@ def test_where_an_update_goes(benchmark, precision):
 
     torch.set_num_threads(2)
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
-    obs, actions, rewards, next_obs, terms, context = synthetic()
-    cfg = PEARLConfig(precision=precision, embedding_batch_size=E, embedding_mini_batch_size=E)
-    gen = torch.Generator().manual_seed(0)
-    agent = PEARLAgent(OBS, ACT, cfg, gen)
-    opt = Optimizers.create(agent, cfg)
-    batch = {"obs": obs, "actions": actions, "rewards": rewards, "next_obs": next_obs, "terminals": terms}
-
-    def step():
-        update(agent, opt, cfg, batch, context, gen)
-
+    step = paper_update(precision)
     x, w = torch.randn(4096, 300, dtype=dtype), torch.randn(300, 300, dtype=dtype)
     h, w_out, b_out = torch.randn(2, 4096, 300, dtype=dtype), torch.randn(2, 300, 1, dtype=dtype), torch.zeros(2, 1, 1, dtype=dtype)
     big = _median_ms(lambda: x @ w)
