@@ -17,6 +17,7 @@ from pathlib import Path
 import gymnasium as gym
 
 import mtbench  # noqa: F401  (registers the ids)
+from mtbench.report.figures import normalize
 
 BIN = 45
 
@@ -44,7 +45,7 @@ def main() -> None:
             if r["iteration"] != last or r["split"] != "test" or r["task_type"] != "dir":
                 continue
             ref = refs[r["task_index"]]
-            score = (r["final_return"] - ref["random"]) / (ref["oracle"] - ref["random"])
+            score = normalize(r["final_return"], ref["oracle"], ref["random"])
             angle = (math.degrees(tasks[r["task_index"]].params["direction"]) + 180) % 360 - 180
             bins.setdefault(int((angle + 180) // BIN), []).append(score)
         cells = [f"{sum(v) / len(v):.2f} ({len(v)})" if (v := bins.get(k)) else "" for k in range(len(edges))]
