@@ -15,9 +15,10 @@ from mtbench.oracle import oracle_policy  # noqa: E402
 from mtbench.registry import EnvInfo, env_info, list_envs, register_all  # noqa: E402
 from mtbench.task import Task, TaskDistribution, TaskType  # noqa: E402
 from mtbench.task_env import REWARD_MODES  # noqa: E402
+from mtbench.wrappers import TaskFeaturesObservation  # noqa: E402
 
 __version__ = "0.1.0"
-__all__ = ["EnvInfo", "REWARD_MODES", "Task", "TaskDistribution", "TaskType", "env_info", "list_envs",
+__all__ = ["EnvInfo", "REWARD_MODES", "Task", "TaskDistribution", "TaskFeaturesObservation", "TaskType", "env_info", "list_envs",
            "oracle_policy", "__version__"]
 
 register_all()

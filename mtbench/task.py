@@ -120,19 +120,42 @@ class Task:
 
 @dataclass(frozen=True)
 class TaskType:
-    """A discrete task type: its name, its parameter names and how to draw them.
+    """A discrete task type: its name, its parameter names, how to draw them and how a network sees them.
 
-    ``sample(rng)`` returns a mapping with exactly ``param_names`` as keys.
+    ``sample(rng)`` returns a mapping with exactly ``param_names`` as keys. ``features(params)``
+    returns the parameters as ``num_features`` floats of order 1 for a network (an angle as its
+    cosine and sine); without it the features are the parameters as they are, flattened in
+    ``param_names`` order.
     """
 
     name: str
     param_names: tuple[str, ...]
     sample: Callable[[np.random.Generator], Mapping[str, Any]]
     param_shapes: tuple[tuple[int, ...], ...] = ()
+    features: Callable[[Params], Sequence[float]] | None = None
+    num_features: int | None = None
 
     def __post_init__(self):
         if not self.param_shapes:
             object.__setattr__(self, "param_shapes", tuple(() for _ in self.param_names))
+        if self.features is None:
+            if self.num_features is not None:
+                raise ValueError(f"task type {self.name!r}: num_features is given only with a features function")
+            object.__setattr__(self, "num_features", sum(math.prod(shape) for shape in self.param_shapes))
+        elif isinstance(self.num_features, bool) or not isinstance(self.num_features, int) or self.num_features < 0:
+            raise ValueError(f"task type {self.name!r}: a features function needs num_features, a non-negative "
+                             f"int, got {self.num_features!r}")
+
+    def param_features(self, params: Params) -> np.ndarray:
+        """This type's block of a task's feature vector (``num_features`` float32 values)."""
+        if self.features is None:
+            values = [v for name in self.param_names for v in np.atleast_1d(params[name])]
+        else:
+            values = list(self.features(params))
+        if len(values) != self.num_features:
+            raise ValueError(f"task type {self.name!r} gave {len(values)} features, not its num_features "
+                             f"{self.num_features}")
+        return np.asarray(values, dtype=np.float32)
 
 
 def _generator(seed: int | np.random.Generator, *key: int) -> np.random.Generator:
@@ -274,6 +297,33 @@ class TaskDistribution:
                              f"(made with another seed or split size?): {task!r}")
         return task
 
+    @property
+    def num_task_features(self) -> int:
+        """Length of :meth:`task_features`: one entry per type, then every type's parameter block."""
+        return len(self.types) + sum(t.num_features for t in self._types.values())
+
+    def task_features(self, task: Task) -> np.ndarray:
+        """``task`` as a fixed-length float32 vector: what a known-task agent is told.
+
+        A one-hot of the task's type over :attr:`types`, then one block per type in that order,
+        holding the task's parameter features (:meth:`TaskType.param_features`) in its own type's
+        block and zeros in the others. Equal tasks give equal vectors; a new array every call.
+        """
+        cache = self.__dict__.setdefault("_feature_cache", {})
+        key = (task.type, task.params)
+        if key not in cache:
+            self.check(task)
+            out = np.zeros(self.num_task_features, dtype=np.float32)
+            out[self.types.index(task.type)] = 1.0
+            start = len(self.types)
+            for name in self.types:
+                kind = self._types[name]
+                if name == task.type:
+                    out[start:start + kind.num_features] = kind.param_features(task.params)
+                start += kind.num_features
+            cache[key] = out
+        return cache[key].copy()
+
     def __repr__(self) -> str:
         types = (f"types={self.types}" if self.train_types == self.test_types
                  else f"train_types={self.train_types}, test_types={self.test_types}")
@@ -282,8 +332,9 @@ class TaskDistribution:
 
 
 def angle_task(name: str, key: str = "direction") -> TaskType:
-    """A type whose parameter is an angle drawn uniformly from [0, 2π)."""
-    return TaskType(name, (key,), lambda rng: {key: float(rng.uniform(0.0, 2.0 * math.pi))})
+    """A type whose parameter is an angle drawn uniformly from [0, 2π); its features are (cos, sin)."""
+    return TaskType(name, (key,), lambda rng: {key: float(rng.uniform(0.0, 2.0 * math.pi))},
+                    features=lambda params: (math.cos(params[key]), math.sin(params[key])), num_features=2)
 
 
 def disk_goal_task(name: str, radius: float, key: str = "goal") -> TaskType:

@@ -123,7 +123,14 @@ class TaskVectorEnv(VectorEnv):
             env.set_task(task)
         self._refresh_tasks()
 
+    @property
+    def task_features(self) -> np.ndarray:
+        """Every sub-env's current task features (``TaskDistribution.task_features``), (num_envs, F) float32."""
+        return self._task_features.copy()
+
     def _refresh_tasks(self) -> None:
+        dist = self.task_distribution
+        self._task_features = np.stack([dist.task_features(env.task) for env in self.envs])
         self._task_type = np.array([env.task.type for env in self.envs], dtype=object)
         self._task_index = np.array([env.task.index for env in self.envs], dtype=np.int64)
         self._all = np.ones(self.num_envs, dtype=bool)

@@ -157,9 +157,18 @@ def _task_type(name: str, n_blocks: int) -> TaskType:
             params["reference"] = float(others[int(rng.integers(len(others)))])
         return params
 
+    def features(params) -> list[float]:
+        # The objective, not the initial layout (which every observation shows): the target block
+        # one-hot, then the goal's (x, y) or the reference block one-hot.
+        target = np.eye(n_blocks)[int(params["target"])].tolist()
+        if name.endswith("goal"):
+            return target + list(params["goal"])
+        return target + np.eye(n_blocks)[int(params["reference"])].tolist()
+
     names = ("layout", "lane_jitter", "target", "goal" if name.endswith("goal") else "reference")
     shapes = ((n_blocks,), (n_blocks,), (), (2,) if name.endswith("goal") else ())
-    return TaskType(name, names, sample, shapes)
+    num_features = n_blocks + (2 if name.endswith("goal") else n_blocks)
+    return TaskType(name, names, sample, shapes, features=features, num_features=num_features)
 
 
 def task_distribution(types=TYPES, *, n_blocks: int = N_BLOCKS, num_train_tasks=NUM_TRAIN_TASKS,
