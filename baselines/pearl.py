@@ -292,18 +292,22 @@ class PEARLAgent(torch.nn.Module):
     that PEARL ignores (Modular PEARL's agent conditions on it; see :mod:`baselines.modular_pearl`).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: PEARLConfig, generator: torch.Generator):
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PEARLConfig, generator: torch.Generator,
+                 code_size: int | None = None):
+        """``code_size``: the width of a code that is given rather than inferred (known-task SAC's
+        task features); then there is no encoder. None: PEARL's z of ``latent_size``, inferred."""
         super().__init__()
         hidden = (cfg.net_size,) * 3
-        self.encoder = ContextEncoder(encoder_input_size(obs_dim, act_dim, cfg), (cfg.encoder_size,) * 3,
-                                      cfg.latent_size, generator)
-        self.policy = TanhGaussianPolicy(obs_dim + cfg.latent_size, hidden, act_dim, generator)
-        self.qf = Ensemble(2, obs_dim + act_dim + cfg.latent_size, hidden, 1, generator)
-        self.vf = Ensemble(1, obs_dim + cfg.latent_size, hidden, 1, generator)
-        self.target_vf = Ensemble(1, obs_dim + cfg.latent_size, hidden, 1, generator)
+        self.encoder = None if code_size is not None else ContextEncoder(
+            encoder_input_size(obs_dim, act_dim, cfg), (cfg.encoder_size,) * 3, cfg.latent_size, generator)
+        code = cfg.latent_size if code_size is None else code_size
+        self.policy = TanhGaussianPolicy(obs_dim + code, hidden, act_dim, generator)
+        self.qf = Ensemble(2, obs_dim + act_dim + code, hidden, 1, generator)
+        self.vf = Ensemble(1, obs_dim + code, hidden, 1, generator)
+        self.target_vf = Ensemble(1, obs_dim + code, hidden, 1, generator)
         self.target_vf.load_state_dict(self.vf.state_dict())
-        self.latent_size = cfg.latent_size
-        self.use_ib = cfg.use_information_bottleneck
+        self.latent_size = code
+        self.use_ib = cfg.use_information_bottleneck and self.encoder is not None
 
     def encode(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size).
@@ -580,9 +584,7 @@ class PEARL:
         for _ in range(n):
             indices = [int(i) for i in self.rng.integers(0, len(self.train_tasks), cfg.meta_batch)]
             batch = {k: torch.from_numpy(v) for k, v in self.replay.sample(indices, cfg.batch_size, self.rng).items()}
-            context = {k: torch.from_numpy(v) for k, v in
-                       self.enc_replay.sample(indices, cfg.embedding_batch_size, self.rng).items()}
-            stats = self.train_step(indices, batch, context)
+            stats = self.train_step(indices, batch, self.sample_context(indices))
             for key, value in stats.items():
                 sums[key] = sums.get(key, 0.0) + value
             self.grad_steps += 1
@@ -591,6 +593,11 @@ class PEARL:
         if bad:
             raise FloatingPointError(f"non-finite {bad} at gradient step {self.grad_steps}: {means}")
         return means
+
+    def sample_context(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        """The encoder's context for a meta-batch: embedding_batch_size transitions per task."""
+        return {k: torch.from_numpy(v) for k, v in
+                self.enc_replay.sample(indices, self.cfg.embedding_batch_size, self.rng).items()}
 
     def train_step(self, indices: list[int], batch: dict[str, torch.Tensor], context: dict[str, torch.Tensor],
                    ) -> dict[str, torch.Tensor]:

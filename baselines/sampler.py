@@ -17,7 +17,9 @@ The agent is anything with ``prior_codes(n)``, ``posterior_codes(contexts, previ
 PEARL's z with its graph structure), a context a dict of transition arrays ("obs", "actions",
 "rewards", "next_obs", "terminals", each (n, dim)). At meta-test time ``previous`` holds the
 task's current code (Modular PEARL anneals its structure onward from it); while collecting it is
-None (a fresh code from the posterior, as oyster's ``infer_posterior``). Sub-envs that have finished their quota keep stepping (the vector env
+None (a fresh code from the posterior, as oyster's ``infer_posterior``). An agent that is told
+the task (``told_task = True``: known-task SAC, the upper bound) instead gives every sub-env its
+code once, ``task_codes(tasks)``, and keeps it: there is nothing to infer. Sub-envs that have finished their quota keep stepping (the vector env
 steps all of them) and their data is dropped.
 """
 
@@ -80,7 +82,8 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
         raise ValueError(f"{n} tasks for a vector env of {vec.num_envs} sub-envs")
     padded = list(tasks) + [tasks[0]] * (vec.num_envs - n)  # idle sub-envs run a copy of the first task
     obs, _ = vec.reset(seed=seed, options={"tasks": padded})
-    codes = agent.prior_codes(vec.num_envs)
+    told = getattr(agent, "told_task", False)
+    codes = agent.task_codes(padded) if told else agent.prior_codes(vec.num_envs)
     finished = [[] for _ in range(n)]
     current = [Trajectory(code=codes[i].clone()) for i in range(n)]
     active = [True] * n
@@ -102,7 +105,7 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
                     active[i] = False
                 else:
                     going_on.append(i)
-        if going_on:
+        if going_on and not told:
             codes[going_on] = next_codes(going_on, [finished[i] for i in going_on], codes[going_on].clone())
             for i in going_on:
                 current[i] = Trajectory(code=codes[i].clone())
