@@ -1,6 +1,6 @@
 """Run folders: determinism, resume after SIGKILL, corrupt files, NaN handling, the CLI.
 
-Every test that takes the ``algo`` fixture runs for each agent (PEARL and Modular PEARL).
+Every test that takes the ``algo`` fixture runs for each agent (PEARL, Modular PEARL and known-task SAC).
 """
 
 import csv
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 import torch
 
-from baselines import modular_pearl, pearl, runner
+from baselines import known_task_sac, modular_pearl, pearl, runner
 from baselines.pearl import PEARL
 from mtbench.cli import main
 
-PLUGINS = {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin}
+PLUGINS = {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin, "known-task-sac": known_task_sac.plugin}
 
 ENV = "mtbench/PointGoal-v0"
 TIME_COLUMNS = {"time_total_s", "time_collect_s", "time_train_s", "time_eval_s"}
@@ -53,8 +53,9 @@ def test_run_folder_holds_what_design_md_says(tmp_path, algo):
     assert config["versions"]["torch"] and config["versions"]["mujoco"] == "3.3.0"
     header = list(rows(run)[0].keys())
     for column in ["iteration", "env_steps", "grad_steps", "return_train", "return_test", "return_train_goal",
-                   "return_test_goal", "normalized_test", "loss_qf", "loss_kl"]:
+                   "return_test_goal", "normalized_test", "loss_qf"]:
         assert column in header
+    assert ("loss_kl" in header) == (algo != "known-task-sac"), "only agents with an encoder have a KL"
     lines = evals(run)
     assert {"iteration", "split", "task_index", "task_type", "episode_returns", "final_return"} <= set(lines[0])
     assert len(lines[0]["episode_returns"]) == 2  # num_steps_per_eval 40 / max_path_length 20
@@ -143,7 +144,7 @@ def test_cli_train_and_eval(tmp_path, capsys, algo):
     assert main(["train", algo, "--env", ENV, "--out", str(tmp_path / "x"), "--set", "meta_bach=2"]) == 2
     assert "unknown config field 'meta_bach'" in capsys.readouterr().err
     assert main(["train", "sac", "--env", ENV, "--out", str(tmp_path / "y")]) == 2
-    assert "unknown agent 'sac'; registered agents: ['modular-pearl', 'pearl']" in capsys.readouterr().err
+    assert "unknown agent 'sac'; registered agents: ['known-task-sac', 'modular-pearl', 'pearl']" in capsys.readouterr().err
     assert main(["train", algo, "--env", ENV]) == 2
     assert "needs --out" in capsys.readouterr().err
 
