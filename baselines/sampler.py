@@ -105,8 +105,9 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
                     active[i] = False
                 else:
                     going_on.append(i)
-        if going_on and not told:
-            codes[going_on] = next_codes(going_on, [finished[i] for i in going_on], codes[going_on].clone())
+        if going_on:
+            if not told:
+                codes[going_on] = next_codes(going_on, [finished[i] for i in going_on], codes[going_on].clone())
             for i in going_on:
                 current[i] = Trajectory(code=codes[i].clone())
         obs = next_obs

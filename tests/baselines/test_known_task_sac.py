@@ -67,7 +67,13 @@ def test_every_rollout_is_given_its_tasks_features(monkeypatch):
         algo.evaluate(0)
         assert {algo.collect_vec.num_envs, algo.wide_vec.num_envs} <= set(seen)
         assert all(b.size == 0 for b in algo.enc_replay.buffers), "no encoder, so no encoder buffer"
-        assert all(b.size > 0 for b in algo.replay.buffers)
+        reference = pearl.PEARL(ENV, pearl.make_config(ENV, "smoke"), 0)
+        try:
+            reference.iteration(0)
+            assert [b.size for b in algo.replay.buffers] == [b.size for b in reference.replay.buffers], \
+                "the same transitions per task as PEARL's collection, each trajectory once"
+        finally:
+            reference.close()
     finally:
         algo.close()
 
