@@ -310,8 +310,9 @@ class TaskDistribution:
         block and zeros in the others. Equal tasks give equal vectors; a new array every call.
         """
         cache = self.__dict__.setdefault("_feature_cache", {})
-        key = (task.type, task.params)
-        if key not in cache:
+        # Keyed by the whole task, the value check() judges, so that a task from elsewhere with a
+        # member's type and params is refused rather than served from the cache.
+        if not isinstance(task, Task) or task not in cache:
             self.check(task)
             out = np.zeros(self.num_task_features, dtype=np.float32)
             out[self.types.index(task.type)] = 1.0
@@ -321,8 +322,8 @@ class TaskDistribution:
                 if name == task.type:
                     out[start:start + kind.num_features] = kind.param_features(task.params)
                 start += kind.num_features
-            cache[key] = out
-        return cache[key].copy()
+            cache[task] = out
+        return cache[task].copy()
 
     def __repr__(self) -> str:
         types = (f"types={self.types}" if self.train_types == self.test_types

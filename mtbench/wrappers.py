@@ -14,15 +14,18 @@ import numpy as np
 from gymnasium import spaces
 
 
-class TaskFeaturesObservation(gym.ObservationWrapper):
+class TaskFeaturesObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Observation ``concat(obs, dist.task_features(current task))``, with the space widened to match.
 
     The feature entries of the space are bounded by [0, 1] for the type one-hot and unbounded for
     the parameter blocks. The features follow the current task, also after ``set_task`` between
-    resets (from the next step on). The observation keeps the env's dtype (float64 for mtbench).
+    resets (from the next step on). The observation keeps the env's dtype (float64; float32 for the
+    DMC ids). It records its (no) arguments, as gymnasium's own wrappers do, so that
+    ``gym.make(env.spec)`` remakes it.
     """
 
     def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
         super().__init__(env)
         base = env.observation_space
         if not isinstance(base, spaces.Box) or len(base.shape) != 1:

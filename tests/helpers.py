@@ -1,6 +1,10 @@
-"""Shared test helpers: parsing a family docstring's tables."""
+"""Shared test helpers: hand-made tasks, task-feature blocks, rollouts, a strict check_env, docstring tables."""
 
 import re
+import warnings
+
+import numpy as np
+from gymnasium.utils.env_checker import check_env
 
 import mtbench
 
@@ -8,6 +12,47 @@ import mtbench
 def task(env, task_type: str, **params) -> mtbench.Task:
     """A hand-made task of ``env``'s distribution (split 'sampled')."""
     return mtbench.Task(task_type, params, 0, "sampled", env.unwrapped.task_distribution.name)
+
+
+def feature_blocks(dist, sizes: dict[str, int]) -> dict[str, slice]:
+    """Each type's slice of ``dist.task_features``: after the type one-hot, one block per type in
+    ``dist.types`` order, of the lengths ``sizes`` gives (type -> block length)."""
+    blocks, start = {}, len(dist.types)
+    for name in dist.types:
+        blocks[name] = slice(start, start + sizes[name])
+        start += sizes[name]
+    return blocks
+
+
+def rollout(env, seed, steps, action_seed=0, task=None):
+    """Reset (to ``task`` if given) and take up to ``steps`` seeded uniform random actions.
+
+    Returns the observations (reset's first), the rewards and the infos (each step's with its
+    ``terminated`` flag added); stops early when the episode ends.
+    """
+    options = {"task": task} if task is not None else None
+    obs, info = env.reset(seed=seed, options=options)
+    rng = np.random.default_rng(action_seed)
+    observations, rewards, infos = [obs], [], [info]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        observations.append(obs)
+        rewards.append(reward)
+        infos.append(info)
+        info["terminated"] = terminated
+        if terminated or truncated:
+            break
+    return np.array(observations), np.array(rewards), infos
+
+
+def check_env_strictly(env, *allowed: str) -> None:
+    """gymnasium's check_env with every warning an error, except those whose message matches ``allowed``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # Unbounded observations are the norm for MuJoCo bodies (gymnasium's own envs warn too).
+        for message in (".*Box observation space (minimum|maximum) value is", *allowed):
+            warnings.filterwarnings("ignore", message=message)
+        check_env(env, skip_render_check=True)
 
 
 def _indices(cell: str) -> list[int] | None:

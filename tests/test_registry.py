@@ -6,32 +6,14 @@ import math
 import subprocess
 import sys
 import re
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import mtbench
 from tests.conftest import ALL_IDS
-from tests.helpers import observation_tables
-
-
-def rollout(env, seed, steps, action_seed=0, task=None):
-    options = {"task": task} if task is not None else None
-    obs, info = env.reset(seed=seed, options=options)
-    rng = np.random.default_rng(action_seed)
-    observations, rewards, infos = [obs], [], [info]
-    for _ in range(steps):
-        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
-        observations.append(obs)
-        rewards.append(reward)
-        infos.append(info)
-        info["terminated"] = terminated
-        if terminated or truncated:
-            break
-    return np.array(observations), np.array(rewards), infos
+from tests.helpers import check_env_strictly, observation_tables, rollout
 
 
 def test_every_id_is_registered_with_its_metadata():
@@ -45,12 +27,7 @@ def test_every_id_is_registered_with_its_metadata():
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_gymnasium_check_env_passes(env_id, make_env):
-    env = make_env(env_id)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # Unbounded observations are the norm for MuJoCo bodies (gymnasium's own envs warn too).
-        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is")
-        check_env(env.unwrapped, skip_render_check=True)
+    check_env_strictly(make_env(env_id).unwrapped)
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
@@ -69,6 +46,8 @@ def test_metadata_matches_the_env_and_its_docstring(env_id, make_env):
     for task_type in info.types:
         assert f"| {task_type} |" in module.__doc__, f"no row for {task_type!r} in the task-type table"
     assert info.id in module.__doc__
+    length = base.task_distribution.num_task_features
+    assert f"``{info.id}`` {length}" in module.__doc__, f"the Task features section does not give {info.id}'s length {length}"
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)

@@ -1,11 +1,12 @@
 import json
+import math
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from mtbench.task import Params, Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
+from mtbench.task import Params, Task, TaskDistribution, TaskType, angle_task, disk_goal_task, fixed_task
 
 
 def make_dist(**kwargs):
@@ -146,3 +147,106 @@ def test_from_splits_keeps_given_tasks_and_each_splits_types():
         TaskDistribution.from_splits("given", types, train, [("push", {})])
     with pytest.raises(ValueError, match="task type names must be unique"):
         TaskDistribution.from_splits("given", types + [angle_task("dir")], train, test)
+
+
+def given_dist():
+    """A from_splits distribution whose test type ('spin') never occurs in training, as ML10's."""
+    types = [angle_task("dir"), disk_goal_task("goal", 2.0), angle_task("spin")]
+    train = [("dir", {"direction": 0.5}), ("goal", {"goal": (1.0, -0.25)}), ("dir", {"direction": 1.5})]
+    test = [("spin", {"direction": 2.0}), ("goal", {"goal": (0.0, 1.5)})]
+    return TaskDistribution.from_splits("given", types, train, test)
+
+
+def expected_features(task):
+    """given_dist's layout written out: type one-hot (dir, goal, spin), then dir (cos, sin), goal (x, y), spin (cos, sin)."""
+    out = np.zeros(3 + 2 + 2 + 2, dtype=np.float32)
+    out[("dir", "goal", "spin").index(task.type)] = 1.0
+    block = {"dir": 3, "goal": 5, "spin": 7}[task.type]
+    value = task.params["goal"] if task.type == "goal" else (math.cos(task.params["direction"]), math.sin(task.params["direction"]))
+    out[block:block + 2] = value
+    return out
+
+
+def test_task_features_are_the_type_one_hot_then_one_block_per_type():
+    dist = given_dist()
+    assert dist.num_task_features == 9
+    for task in dist.train_tasks + dist.test_tasks:
+        features = dist.task_features(task)
+        assert features.dtype == np.float32 and features.shape == (dist.num_task_features,)
+        np.testing.assert_allclose(features, expected_features(task), rtol=1e-6)
+
+
+def test_equal_tasks_give_equal_features_and_different_tasks_differ():
+    dist, again = make_dist(), make_dist()
+    tasks = dist.train_tasks + dist.test_tasks
+    for task in tasks:
+        features = dist.task_features(task)
+        for twin in (Task.from_dict(json.loads(json.dumps(task.to_dict()))), Task.from_json(task.to_json())):
+            np.testing.assert_array_equal(dist.task_features(twin), features)
+        np.testing.assert_array_equal(again.task_features(task), features)
+    assert len({dist.task_features(t).tobytes() for t in tasks}) == len(tasks), "two tasks share their features"
+
+
+def test_task_features_are_a_new_array_every_call():
+    dist = make_dist()
+    task = dist.train_tasks[1]
+    first = dist.task_features(task)
+    kept = first.copy()
+    first[:] = 7.0
+    second = dist.task_features(task)
+    np.testing.assert_array_equal(second, kept)
+    assert not np.shares_memory(first, second)
+
+
+def test_task_features_refuse_a_task_of_another_distribution():
+    dist = make_dist()
+    member = dist.train_tasks[0]
+    foreign = Task(member.type, member.params, member.index, member.split, "other")
+    misplaced = Task(member.type, member.params, 5, member.split, member.source)
+    for _ in range(2):  # before and after the member's features are cached
+        with pytest.raises(ValueError, match="comes from distribution 'other'"):
+            dist.task_features(foreign)
+        with pytest.raises(ValueError, match="not in this distribution's train tasks"):
+            dist.task_features(misplaced)
+        dist.task_features(member)
+    with pytest.raises(ValueError, match="not in this distribution's train tasks"):
+        dist.task_features(make_dist(seed=9).train_tasks[0])
+    with pytest.raises(TypeError, match="mtbench.Task"):
+        dist.task_features({"type": "dir"})
+
+
+def test_default_features_are_the_params_flattened_in_param_names_order():
+    def sample(rng):
+        return {"speed": float(rng.uniform()), "goal": tuple(rng.uniform(-1, 1, 2))}
+    kind = TaskType("mix", ("speed", "goal"), sample, ((), (2,)))  # Params sort their keys: goal first
+    assert kind.num_features == 3
+    dist = TaskDistribution("mix", [kind], num_train_tasks=3, num_test_tasks=2)
+    for task in dist.train_tasks + dist.test_tasks:
+        np.testing.assert_allclose(dist.task_features(task), [1.0, task.params["speed"], *task.params["goal"]], rtol=1e-6)
+
+
+def test_fixed_types_give_the_one_hot_alone():
+    dist = TaskDistribution("fb", [fixed_task("forward"), fixed_task("backward")], num_train_tasks=2,
+                            num_test_tasks=2, test_is_train=True)
+    assert dist.num_task_features == 2
+    np.testing.assert_array_equal(np.stack([dist.task_features(t) for t in dist.test_tasks]), np.eye(2))
+
+
+def test_a_features_function_of_the_wrong_length_is_refused():
+    kind = TaskType("dir", ("direction",), angle_task("dir").sample, features=lambda params: (params["direction"],),
+                    num_features=2)
+    dist = TaskDistribution("short", [kind], num_train_tasks=2, num_test_tasks=1)
+    with pytest.raises(ValueError, match="task type 'dir' gave 1 features, not its num_features 2"):
+        dist.task_features(dist.train_tasks[0])
+
+
+@pytest.mark.parametrize("num_features", [None, -1, True, 2.0])
+def test_a_features_function_needs_a_count(num_features):
+    with pytest.raises(ValueError, match="a features function needs num_features"):
+        TaskType("dir", ("direction",), angle_task("dir").sample, features=lambda params: (0.0, 0.0),
+                 num_features=num_features)
+
+
+def test_num_features_without_a_features_function_is_refused():
+    with pytest.raises(ValueError, match="num_features is given only with a features function"):
+        TaskType("goal", ("goal",), disk_goal_task("goal", 1.0).sample, ((2,),), num_features=2)

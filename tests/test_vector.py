@@ -89,6 +89,30 @@ def test_tasks_and_options(make_env):
     vec.close()
 
 
+def test_task_features_are_the_stack_of_each_sub_env_s_and_follow_the_tasks():
+    vec = gym.make_vec("mtbench/WheelDirGoal-v0", num_envs=3)
+    dist = vec.task_distribution
+
+    def stacked(tasks):
+        return np.stack([dist.task_features(t) for t in tasks])
+
+    np.testing.assert_array_equal(vec.task_features, stacked(vec.tasks))
+    tasks = [dist.test_tasks[1], dist.train_tasks[4], dist.test_tasks[0]]
+    vec.reset(seed=0, options={"tasks": tasks})
+    features = vec.task_features
+    assert features.dtype == np.float32 and features.shape == (3, dist.num_task_features)
+    np.testing.assert_array_equal(features, stacked(tasks))
+    others = [dist.train_tasks[1], dist.sample(1, seed=2)[0], dist.test_tasks[3]]
+    vec.set_tasks(others)
+    np.testing.assert_array_equal(vec.task_features, stacked(others))
+    vec.step(np.zeros((3, 2)))
+    np.testing.assert_array_equal(vec.task_features, stacked(others))
+    features = vec.task_features
+    features[:] = 7.0
+    np.testing.assert_array_equal(vec.task_features, stacked(others))  # a copy, not the env's own array
+    vec.close()
+
+
 def test_bad_actions(make_env):
     vec = gym.make_vec("mtbench/AntDir-v0", num_envs=2)
     with pytest.raises(gym.error.ResetNeeded):

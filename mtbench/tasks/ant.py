@@ -36,6 +36,15 @@ being the train tasks, as in PEARL and the paper; Ant-Dir, Ant-Goal and Ant-Dir-
 PEARL's ant-goal split (its ant-dir config has 2 tasks), so Ant-Dir-Goal is an even mix of the
 other two.
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+Blocks: forward and backward none (the one-hot alone); dir (cos θ, sin θ); goal the goal's (x, y),
+on the disk of radius 3.0. Lengths: ``mtbench/AntForwardBackward-v0`` 2, ``mtbench/AntDir-v0`` 3,
+``mtbench/AntGoal-v0`` 3, ``mtbench/AntDirGoal-v0`` 6.
+
 ## Observation (27): forward, backward, dir
 
 PEARL's ant-dir observation, qpos without the torso's x, y, then qvel:

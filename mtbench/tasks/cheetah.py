@@ -25,6 +25,15 @@ HalfCheetah-Vel has one type, so there is nothing to balance.
 Task counts: HalfCheetah-Vel 100 train / 30 test (PEARL's cheetah-vel config);
 HalfCheetah-Forward-Backward 2 / 2, the test tasks being the train tasks (PEARL's cheetah-dir).
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+Blocks: vel the target velocity v* as it is (one value in [0.0, 3.0] m/s); forward and backward
+none (the one-hot alone). Lengths: ``mtbench/HalfCheetahVel-v0`` 2,
+``mtbench/HalfCheetahForwardBackward-v0`` 2.
+
 ## Observation (20)
 
 | index | quantity |

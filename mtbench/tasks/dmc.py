@@ -24,6 +24,14 @@ Ids: ``mtbench/DMCWalker-v0`` (stand, walk, run), ``mtbench/DMCCheetah-v0`` (for
 The reward is ``info["reward_task"]``. ``reward_mode`` is accepted for the common API; both modes
 give dm-control's rewards, which are already on one scale ([0, 1] per step) for every type.
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+The types have no parameters, so the one-hot is all there is. Lengths: ``mtbench/DMCWalker-v0`` 3,
+``mtbench/DMCCheetah-v0`` 2, ``mtbench/DMCHopper-v0`` 2.
+
 ## Observation (24)
 
 Walker: dm-control's observation dict flattened in its own order, as float32 (every DMC id's

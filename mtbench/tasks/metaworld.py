@@ -98,6 +98,17 @@ Meta-World reports success and stays True until the episode ends: the last step'
 episode's success, as in every mtbench family. Meta-World's per-step flag is
 ``info["metaworld_success"]``.
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+Blocks: each type's ``rand_vec`` as it is (the positions in m, 3 or 6 values as the table says).
+On ML10 and ML45 ``types`` lists the train types, then the test types, whose one-hot entries and
+blocks are never set in training: a known-task agent meets them first at test time. Lengths:
+``mtbench/MetaWorldML10-v0`` 81, ``mtbench/MetaWorldML45-v0`` 278, ``mtbench/MetaWorldReachPush-v0`` 14,
+``mtbench/MetaWorldDoorDrawer-v0`` 16.
+
 ## Observation (39)
 
 Meta-World's, unchanged (float64), with the goal hidden as in Meta-World's ML benchmarks

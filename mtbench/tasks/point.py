@@ -23,6 +23,14 @@ is 15 steps away and a 'goal' task still has time to stop; ``goal_tolerance`` 0.
 step, so the oracle can always land inside; ``goal_bonus`` 1.0 is the top speed, so a solved goal
 task and a solved dir task both earn about 20 per episode in balanced mode.
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+Blocks: dir (cos θ, sin θ); goal the goal's (x, y), in [-1, 1]². Lengths: ``mtbench/PointDir-v0`` 3,
+``mtbench/PointGoal-v0`` 3, ``mtbench/PointDirGoal-v0`` 6.
+
 ## Observation (2)
 
 | index | quantity |

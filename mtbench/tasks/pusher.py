@@ -40,6 +40,17 @@ target block's speed toward ('to-') or away from ('from-') its reference point, 
 sign for every type, where the original distance terms differ in sign and offset (a 'from-'
 task pays for standing still); the balanced shaping pays for the approach once (it telescopes).
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+Blocks: the objective, not the layout. to-goal and from-goal: the target block's one-hot over the
+``n_blocks`` blocks, then the goal's (x, y) in m (n_blocks + 2 values); to-block and from-block: the
+target block's one-hot, then the reference block's (2·n_blocks). ``layout`` and ``lane_jitter`` are
+left out: every observation shows where the blocks are. Lengths (n_blocks 3):
+``mtbench/PusherBlocks-v0`` 26, ``mtbench/PusherToGoal-v0`` 6, ``mtbench/PusherGoalTypes-v0`` 12.
+
 ## Observation (18)
 
 With n_blocks = 3 (in general 6 + 4·n_blocks entries, in the same order):

@@ -36,6 +36,14 @@ Defaults, and why:
   of the full-speed reward, so driving pays and idling at the goal is free;
 - 150 train / 30 test tasks, PEARL's ant-goal split, which the paper used for Wheel-Dir-Goal.
 
+## Task features
+
+``task_distribution.task_features(task)`` (what ``mtbench.TaskFeaturesObservation`` appends, for
+known-task and multi-task agents; meta-RL agents never see it) is the one-hot of the type over
+``types``, then one block per type in ``types`` order, the task's own filled and the others zero.
+Blocks: dir (cos θ, sin θ); goal the goal's (x, y) in m, on the disk of radius 3.0 m. Lengths:
+``mtbench/WheelDir-v0`` 3, ``mtbench/WheelGoal-v0`` 3, ``mtbench/WheelDirGoal-v0`` 6.
+
 ## Observation (10)
 
 | index | quantity | unit |

@@ -8,6 +8,7 @@ import pytest
 
 import mtbench
 from mtbench.tasks import metaworld as mtmw
+from tests.helpers import feature_blocks
 
 metaworld = pytest.importorskip("metaworld")
 
@@ -52,6 +53,16 @@ def test_ml10_tests_on_types_never_seen_in_training(make_env):
     import pickle
     first_push = next(t for t in bench.train_tasks if t.env_name == "push-v3")
     assert dist.train_tasks[1].params["rand_vec"] == tuple(pickle.loads(first_push.data)["rand_vec"])
+
+
+def test_ml10_features_are_rand_vec_and_the_test_types_entries_are_never_set_in_training(make_env):
+    dist = make_env("mtbench/MetaWorldML10-v0").unwrapped.task_distribution
+    n_train = len(dist.train_types)
+    blocks = feature_blocks(dist, {t.type: len(t.params["rand_vec"]) for t in dist.train_tasks + dist.test_tasks})
+    train = np.stack([dist.task_features(t) for t in dist.train_tasks])
+    assert not train[:, n_train:len(dist.types)].any() and not train[:, blocks[dist.test_types[0]].start:].any()
+    for task in dist.train_tasks[:n_train] + dist.test_tasks[:len(dist.test_types)]:  # one of each type
+        np.testing.assert_allclose(dist.task_features(task)[blocks[task.type]], task.params["rand_vec"], rtol=1e-6)
 
 
 def test_subsets_split_over_goals_within_the_same_types(make_env):

@@ -6,6 +6,7 @@ import pytest
 
 import mtbench
 from mtbench.tasks import pusher
+from tests.helpers import feature_blocks
 
 BLOCKS = "mtbench/PusherBlocks-v0"
 
@@ -109,3 +110,32 @@ def test_random_actions_rarely_succeed(make_env):
         successes += info["success"]
     assert successes <= 2
     assert math.isfinite(info["distance"])
+
+
+@pytest.mark.parametrize("n_blocks", [2, pusher.N_BLOCKS, 5])
+def test_task_features_are_the_target_one_hot_then_the_goal_or_the_reference_one_hot(n_blocks):
+    dist = pusher.task_distribution(n_blocks=n_blocks)
+    sizes = {"to-goal": n_blocks + 2, "from-goal": n_blocks + 2, "to-block": 2 * n_blocks, "from-block": 2 * n_blocks}
+    assert dist.types == tuple(sizes) and dist.num_task_features == len(sizes) + sum(sizes.values())
+    blocks = feature_blocks(dist, sizes)
+    for task in dist.test_tasks:
+        features = dist.task_features(task)
+        np.testing.assert_array_equal(features[:len(sizes)], np.eye(len(sizes))[dist.types.index(task.type)])
+        others = np.ones(len(features), dtype=bool)
+        others[:len(sizes)] = others[blocks[task.type]] = False
+        assert not features[others].any(), "another type's block is set"
+        block = features[blocks[task.type]]
+        np.testing.assert_array_equal(block[:n_blocks], np.eye(n_blocks)[int(task.params["target"])])
+        if task.type.endswith("goal"):
+            np.testing.assert_allclose(block[n_blocks:], task.params["goal"], rtol=1e-6)
+        else:
+            np.testing.assert_array_equal(block[n_blocks:], np.eye(n_blocks)[int(task.params["reference"])])
+
+
+def test_task_features_leave_out_the_layout():
+    dist = pusher.task_distribution()
+    for task in dist.test_tasks[:4]:  # one of each type
+        moved = {**task.params, "layout": tuple(x + 0.05 for x in task.params["layout"]),
+                 "lane_jitter": tuple(-y for y in task.params["lane_jitter"])}
+        elsewhere = mtbench.Task(task.type, moved, 0, "sampled", dist.name)
+        np.testing.assert_array_equal(dist.task_features(elsewhere), dist.task_features(task))

@@ -120,3 +120,18 @@ def test_markers_show_the_current_task(quiet):
     np.testing.assert_allclose(base.data.mocap_pos[goal_id][:2], (1.5, -0.5))
     env.reset(options={"task": task(env, "dir", direction=1.0)})
     assert base.data.mocap_pos[goal_id][2] < 0, "the goal marker hides under the floor for a dir task"
+
+
+def test_task_features_are_the_direction_s_cos_and_sin_or_the_goal(make_env):
+    env = make_env("mtbench/WheelDirGoal-v0")
+    dist = env.unwrapped.task_distribution
+    np.testing.assert_allclose(dist.task_features(task(env, "dir", direction=math.pi / 3)),
+                               [1.0, 0.0, 0.5, math.sqrt(3) / 2, 0.0, 0.0], atol=1e-7)
+    np.testing.assert_allclose(dist.task_features(task(env, "goal", goal=(1.5, -0.5))), [0.0, 1.0, 0.0, 0.0, 1.5, -0.5])
+    for t in dist.train_tasks:
+        features = dist.task_features(t)
+        if t.type == "dir":
+            np.testing.assert_allclose(features[2:4], (math.cos(t.params["direction"]), math.sin(t.params["direction"])),
+                                       atol=1e-7)
+        else:
+            np.testing.assert_allclose(features[4:], t.params["goal"], rtol=1e-6)
