@@ -359,7 +359,8 @@ class AgentPlugin:
         return train(self.algorithm, cfg, env_id=env_id, seed=seed, preset=preset, out=out,
                      stat_names=list(self.stat_names))
 
-    def _config_of(self, run_dir) -> tuple[dict, object]:
+    def config_of(self, run_dir) -> tuple[dict, object]:
+        """A run folder's config.json and its config object, checked against this agent."""
         config = read_config(run_dir)
         if config["algo"] != self.name:
             raise RunError(f"{run_dir} is a {config['algo']!r} run, not {self.name!r}")
@@ -375,7 +376,7 @@ class AgentPlugin:
         Extending changes nothing else: with evaluation and training randomness independent, a
         run extended from 60 to 120 iterations is the run that was asked for 120 from the start.
         """
-        config, cfg = self._config_of(run_dir)
+        config, cfg = self.config_of(run_dir)
         if num_iterations is not None and num_iterations != cfg.num_iterations:
             if num_iterations < cfg.num_iterations:
                 raise RunError(f"a run can be extended, not shortened: it has num_iterations "
@@ -389,5 +390,5 @@ class AgentPlugin:
                      out=run_dir, resume=True, stat_names=list(self.stat_names))
 
     def evaluate(self, run_dir: str | Path) -> list[dict]:
-        _, cfg = self._config_of(run_dir)
+        _, cfg = self.config_of(run_dir)
         return evaluate_run(self.algorithm, cfg, run_dir)

@@ -30,7 +30,7 @@ def main() -> None:
     args = parser.parse_args()
     config = runner.read_config(args.run_dir)
     plugin = load_agent(config["algo"])
-    _, cfg = plugin._config_of(args.run_dir)
+    _, cfg = plugin.config_of(args.run_dir)
     state = runner.load_checkpoint(args.run_dir)
     if state is None:
         raise SystemExit(f"{args.run_dir} has no checkpoint (its small files alone cannot be replayed)")

@@ -1,0 +1,148 @@
+"""Where a PEARL run's task inference fails: what its posterior knows and what the policy does with it.
+
+From a run's last checkpoint (not committed: it runs on the machine that trained the run), for its
+test tasks and as many train tasks, one deterministic episode per row below, each with a
+different task code z, all oracle-normalised per task:
+
+- ``prior``: z from the prior N(0, I) (the protocol's first, exploration episode; its transitions
+  are the online context of the rows after it);
+- ``online sample``: z sampled from q(z | that episode's transitions), as the meta-test protocol
+  does (``num_steps_per_eval`` 600 repeats this with the context growing);
+- ``online mean``: the posterior mean instead of a sample;
+- ``online, train-size``: q(z | ``embedding_batch_size`` transitions drawn from that episode),
+  the context size the encoder is trained with;
+- ``replay context`` (train tasks only): q(z | ``embedding_batch_size`` transitions drawn from the
+  task's encoder buffer), the context the SAC is trained on (oyster's "AverageTrainReturn").
+
+And for each kind of context, what the posterior knows: the mean posterior variance, and the R²
+of the task's parameter features (``TaskDistribution.task_features`` without the type one-hot:
+a goal's (x, y), a direction's (cos, sin)) predicted from the posterior mean by leave-one-out
+ridge regression on (mu, mu²), over the tasks of a split.
+
+Reading it: if ``replay context`` scores high where ``online`` does not, training and meta-test
+contexts differ (exploration data, context size); if R² is high but the return low, z knows the
+task and the policy cannot use it; if R² is low everywhere, the encoder does not infer the task.
+
+    python reports/tools/task_inference.py runs/pearl-WheelGoal-fast-bf16-s0
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from baselines import runner, sampler
+from baselines.pearl import encoder_input, sample_z
+from mtbench.cli import load_agent
+
+
+class _Fixed:
+    """A sampler agent that runs every sub-env with a given code (the told-task path of the sampler)."""
+
+    told_task = True
+
+    def __init__(self, algo, codes: torch.Tensor):
+        self.algo, self.codes = algo, codes
+
+    def task_codes(self, tasks):
+        pad = len(tasks) - len(self.codes)
+        return torch.cat([self.codes, self.codes[:1].expand(pad, -1)]) if pad > 0 else self.codes.clone()
+
+    def act(self, obs, codes, deterministic):
+        return self.algo.act(obs, codes, deterministic)
+
+
+def episodes(algo, tasks, codes: torch.Tensor, seed: int) -> list[dict]:
+    """One deterministic episode per task with the given codes; the trajectories as arrays and returns."""
+    out = []
+    width = algo.wide_vec.num_envs
+    for start in range(0, len(tasks), width):
+        chunk = list(tasks[start:start + width])
+        trajs = sampler._run(algo.wide_vec, _Fixed(algo, codes[start:start + width]), chunk, seed + start, True,
+                             lambda i, t: len(t) >= 1, None)
+        out += [{"arrays": t[0].arrays(), "return": t[0].ret} for t in trajs]
+    return out
+
+
+def posterior(algo, contexts: list[dict[str, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor]:
+    rows = torch.as_tensor(np.stack([encoder_input(c, algo.cfg.use_next_obs_in_context) for c in contexts]))
+    with torch.no_grad():
+        return algo.agent.encode(rows)
+
+
+def subsample(context: dict[str, np.ndarray], n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    idx = rng.choice(len(context["obs"]), size=min(n, len(context["obs"])), replace=False)
+    return {k: v[idx] for k, v in context.items()}
+
+
+def loo_r2(x: np.ndarray, y: np.ndarray, ridge: float = 1e-2) -> float:
+    """Leave-one-out R² of y from [1, x, x²] by ridge regression (features standardised)."""
+    phi = np.concatenate([x, x ** 2], axis=1)
+    phi = (phi - phi.mean(0)) / (phi.std(0) + 1e-8)
+    phi = np.concatenate([np.ones((len(x), 1)), phi], axis=1)
+    pred = np.zeros_like(y)
+    for i in range(len(x)):
+        keep = np.arange(len(x)) != i
+        a = phi[keep]
+        w = np.linalg.solve(a.T @ a + ridge * np.eye(a.shape[1]), a.T @ y[keep])
+        pred[i] = phi[i] @ w
+    return float(1.0 - ((y - pred) ** 2).sum() / ((y - y.mean(0)) ** 2).sum())
+
+
+def normalise(returns: list[float], refs: list[dict]) -> float:
+    return float(np.mean([(r - t["random"]) / (t["oracle"] - t["random"]) for r, t in zip(returns, refs)]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    config = runner.read_config(args.run_dir)
+    plugin = load_agent(config["algo"])
+    _, cfg = plugin.config_of(args.run_dir)
+    state = runner.load_checkpoint(args.run_dir)
+    if state is None:
+        raise SystemExit(f"{args.run_dir} has no checkpoint (its small files alone cannot be probed)")
+    algo = plugin.algorithm(config["env"], cfg, config["seed"])
+    algo.load_state_dict(state["state"])
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(args.seed)
+    algo.torch_gen.manual_seed(args.seed)
+    n_types = len(algo.dist.types)
+    print(f"{args.run_dir}: {config['algo']} on {config['env']} ({cfg.reward_mode}), iteration {state['iteration']}, "
+          f"context size in training {cfg.embedding_batch_size}")
+    print("| split | z from | normalised return | mean posterior variance | R² of the task parameters from mu |")
+    print("| --- | --- | --- | --- | --- |")
+    try:
+        for split, tasks in (("test", algo.eval_test_tasks), ("train", algo.eval_train_tasks)):
+            refs = runner.reference_returns(config["env"], cfg.reward_mode, tasks, cfg.max_path_length)["tasks"]
+            params = np.stack([algo.dist.task_features(t)[n_types:] for t in tasks])
+            rows = []
+            explore = episodes(algo, tasks, algo.prior_codes(len(tasks)), args.seed)
+            rows.append(("prior", [e["return"] for e in explore], None, None))
+            online = [e["arrays"] for e in explore]
+            mu, var = posterior(algo, online)
+            rows.append(("online sample", [e["return"] for e in episodes(algo, tasks, sample_z(mu, var, algo.torch_gen),
+                                                                         args.seed + 100)], mu, var))
+            rows.append(("online mean", [e["return"] for e in episodes(algo, tasks, mu, args.seed + 100)], mu, var))
+            mu_s, var_s = posterior(algo, [subsample(c, cfg.embedding_batch_size, rng) for c in online])
+            rows.append(("online, train-size", [e["return"] for e in episodes(algo, tasks, sample_z(mu_s, var_s, algo.torch_gen),
+                                                                              args.seed + 100)], mu_s, var_s))
+            if split == "train":
+                replay = algo.enc_replay.sample([t.index for t in tasks], cfg.embedding_batch_size, rng)
+                mu_r, var_r = posterior(algo, [{k: v[i] for k, v in replay.items()} for i in range(len(tasks))])
+                rows.append(("replay context", [e["return"] for e in episodes(algo, tasks, sample_z(mu_r, var_r, algo.torch_gen),
+                                                                              args.seed + 100)], mu_r, var_r))
+            for name, returns, m, v in rows:
+                info = ("", "") if m is None else (f"{float(v.mean()):.4f}", f"{loo_r2(m.numpy(), params):.2f}")
+                print(f"| {split} | {name} | {normalise(returns, refs):.3f} | {info[0]} | {info[1]} |")
+    finally:
+        algo.close()
+
+
+if __name__ == "__main__":
+    main()
