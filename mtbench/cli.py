@@ -155,7 +155,7 @@ def _report(args: argparse.Namespace) -> int:
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SkippedRun)
-        path = make_report(args.run_dirs, args.out, title=args.title)
+        path = make_report(args.run_dirs, args.out, title=args.title, learned_references=args.learned_references)
     for w in caught:
         print(f"mtbench report: warning: {w.message}", file=sys.stderr)
     print(f"report written to {path} (and {path.with_suffix('.html')}, figures in {path.parent / 'figures'})")
@@ -191,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dirs", nargs="+", metavar="DIR", help="run folders, or folders holding them")
     p.add_argument("-o", "--out", required=True, help="the report folder to write")
     p.add_argument("--title", default="mtbench report")
+    p.add_argument("--learned-references", metavar="FILE",
+                   help="the learned-reference table for settings without an oracle (default: the committed "
+                        "mtbench/report/learned_references.json; built by python -m mtbench.report.references)")
     p.set_defaults(run=_report)
     p = sub.add_parser("sweep", help="a grid of runs × seeds from a TOML spec (mtbench/sweep.py)")
     p.add_argument("spec", metavar="SPEC.toml")

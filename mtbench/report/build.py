@@ -16,8 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from mtbench.report import figures
-from mtbench.report.runs import RunData, load_runs
-from mtbench.report.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
+from mtbench.report.runs import AGENT_NAMES, UPPER_BOUND, RunData, load_runs, run_commit
+from mtbench.report.stats import (bootstrap_difference_ci, iqm, mean, probability_of_improvement,
+                                  stratified_bootstrap_ci)
+
+UPPER_BOUND_NAME = AGENT_NAMES[UPPER_BOUND]
+SOLVED = 0.8  # an upper bound below this (normalised) has not solved the tasks: no gap can be read as inference
 
 
 @dataclass
@@ -37,22 +41,31 @@ def group(runs: list[RunData]) -> figures.Groups:
 
 
 # ---------------------------------------------------------------------------------------- scores
-def score_matrix(runs: list[RunData], task_type: str | None) -> tuple[np.ndarray, bool]:
-    """(seeds, test tasks) final returns at each run's last evaluation; oracle-normalised per task where
-    every run has references. ``task_type`` None takes every test task."""
-    normalised = all(r.references for r in runs)
+def score_matrix(runs: list[RunData], task_type: str | None) -> tuple[np.ndarray, str]:
+    """(seeds, test tasks) final returns at each run's last evaluation, and how they are normalised:
+    "oracle" (per task with its oracle and random returns, where every run has references), "learned"
+    (per task type with the learned reference, where every run has one and none an oracle) or ""
+    (raw returns). ``task_type`` None takes every test task."""
+    scale = figures.scale_of(runs)
     rows = []
     for run in runs:
         recs = [r for r in figures.final_records(run) if task_type is None or r["task_type"] == task_type]
         values = [r["final_return"] for r in recs]
-        if normalised:
+        if scale == "oracle":
             refs = {t["task_index"]: t for t in run.references["tasks"]}
             values = [(v - refs[r["task_index"]]["random"]) / (refs[r["task_index"]]["oracle"] - refs[r["task_index"]]["random"])
+                      for v, r in zip(values, recs)]
+        elif scale == "learned":
+            refs = {t: (ref["learned"], ref["random"]) for t, ref in run.learned["types"].items()}
+            values = [(v - refs[r["task_type"]][1]) / (refs[r["task_type"]][0] - refs[r["task_type"]][1])
                       for v, r in zip(values, recs)]
         rows.append(values)
     if len({len(r) for r in rows}) != 1:
         raise ValueError(f"runs of one agent evaluated different test tasks: {[len(r) for r in rows]}")
-    return np.array(rows, np.float64), normalised
+    return np.array(rows, np.float64), scale
+
+
+SCALE_COLUMN = {"oracle": "oracle", "learned": "learned reference", "": "no"}
 
 
 def _ci(x: np.ndarray, stat) -> str:
@@ -78,7 +91,7 @@ def final_table(groups: figures.Groups) -> Block:
                 scores, normalised = score_matrix(runs, task_type)
                 raw, _ = score_matrix([_raw(r) for r in runs], task_type)
                 rows.append((setting, label, task_type or "all", str(len(runs)), _ci(scores, iqm), _ci(scores, mean),
-                             f"{raw.mean():.2f}", "yes" if normalised else "no", success_rate(runs, task_type)))
+                             f"{raw.mean():.2f}", SCALE_COLUMN[normalised], success_rate(runs, task_type)))
     return Block("table", header=("setting", "agent", "task type", "seeds", "IQM [95% CI]", "mean [95% CI]",
                                   "mean raw return", "normalised", "success"), rows=tuple(rows))
 
@@ -129,6 +142,133 @@ def cost_table(runs: list[RunData]) -> Block:
                                   "gradient steps", "gradient steps/s (training)", "preset"), rows=tuple(rows))
 
 
+# ------------------------------------------------------------------------------------- yardstick
+def _is_reference_source(runs: list[RunData]) -> bool:
+    """The runs' learned reference was built from runs of these folder names (the upper bound's own runs)."""
+    return all(r.learned and r.path.name in r.learned["provenance"]["runs"] for r in runs)
+
+
+def _pair_scores(ub: list[RunData], agent: list[RunData], task_type: str | None) -> tuple[np.ndarray, np.ndarray, str]:
+    """The two agents' score matrices on one scale (raw returns for both where their normalisations differ)."""
+    x, sx = score_matrix(ub, task_type)
+    y, sy = score_matrix(agent, task_type)
+    if sx != sy:
+        x, _ = score_matrix([_raw(r) for r in ub], task_type)
+        y, _ = score_matrix([_raw(r) for r in agent], task_type)
+        sx = ""
+    return x, y, sx
+
+
+def inference_gap(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
+    """Upper bound's IQM minus the agent's with its 95% interval; None where either has one seed."""
+    if len(x) < 2 or len(y) < 2:
+        return None
+    return bootstrap_difference_ci(x, y, iqm)
+
+
+def _budget(runs: list[RunData]) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    return tuple(sorted({r.preset for r in runs})), tuple(sorted({int(r.column("grad_steps")[-1]) for r in runs}))
+
+
+def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunData], runs: list[RunData],
+                 x: np.ndarray, y: np.ndarray, scale: str) -> str:
+    """What one row of the yardstick table says, in words, conditional on its numbers."""
+    where = f"On {setting}, all test tasks" if task_type is None else f"On {setting} '{task_type}'"
+    on = {"oracle": "oracle-normalised", "learned": "learned reference", "": "raw returns"}[scale]
+    u, a = iqm(x), iqm(y)
+    gap = inference_gap(x, y)
+    if gap is None:
+        few = " and ".join(name for name, r in (("the upper bound", ub), (agent, runs)) if len(r) < 2)
+        return (f"{where} ({on}), the upper bound reaches {u:.2f} and {agent} {a:.2f}, a difference of {u - a:.2f}; "
+                f"{few} has one seed, so there is no interval and no claim about a gap.")
+    g, lo, hi = gap
+    text = f"{where} ({on}), the upper bound reaches {u:.2f} and {agent} {a:.2f}: a gap of {g:.2f} [{lo:.2f}, {hi:.2f}]"
+    none = lo <= 0 <= hi
+    if not scale:
+        if none:
+            return text + (": no gap is detectable (the interval contains 0); without an oracle or a learned "
+                           "reference there is no saying how much of the task either solves.")
+        return text + (f": being told the task {'raises' if lo > 0 else 'lowers'} the return at this budget, but "
+                       "without an oracle or a learned reference there is no saying whether the upper bound solves "
+                       "the task, so the gap is not read as the cost of inference.")
+    if u < SOLVED:
+        return text + (f": the upper bound itself is below {SOLVED}, so the budget is too small to separate "
+                       f"inference from control for {'these tasks' if task_type is None else 'this type'}"
+                       + ("; no gap is detectable either (the interval contains 0)." if none else "."))
+    if none:
+        return text + ": no gap is detectable (the interval contains 0)."
+    if hi < 0:
+        return text + (f": {agent} scores above the upper bound, so being told the task did not help at this "
+                       "budget and the gap says nothing about inference.")
+    (ub_presets, ub_grad), (presets, grad) = _budget(ub), _budget(runs)
+    if (ub_presets, ub_grad) != (presets, grad):
+        return text + (f": but the budgets differ (the upper bound {'/'.join(ub_presets)}, {'/'.join(map(str, ub_grad))} "
+                       f"gradient steps; {agent} {'/'.join(presets)}, {'/'.join(map(str, grad))}), so the gap mixes "
+                       "task inference with budget.")
+    if scale == "learned":
+        return text + (f": {agent}'s shortfall against the upper bound is task inference, not control or budget "
+                       "(with no oracle, whether the upper bound itself solves the task is not known).")
+    return text + f": {agent}'s shortfall is task inference, not control or budget."
+
+
+def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
+    """The upper bound against each other agent, per setting with known-task runs and per test task type:
+    both IQMs and the inference gap with intervals; and the findings in words. (None, []) without such runs."""
+    rows, text = [], []
+    for setting, by_label in groups.items():
+        bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
+        others = [label for label, runs in by_label.items() if not runs[0].is_upper_bound]
+        for ub_label in bounds:
+            ub = by_label[ub_label]
+            named = f"{ub_label}: " if len(bounds) > 1 else ""
+            types = ub[0].types()
+            for task_type in [None, *types] if len(types) > 1 else [None]:
+                if not others:
+                    x, scale = score_matrix(ub, task_type)
+                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm),
+                                 "(no other agent)", f"{len(ub)} / -", "", ""))
+                    continue
+                for agent in others:
+                    x, y, scale = _pair_scores(ub, by_label[agent], task_type)
+                    gap = inference_gap(x, y)
+                    gap_cell = (f"{iqm(x) - iqm(y):.3f} (one seed: no interval)" if gap is None
+                                else f"{gap[0]:.3f} [{gap[1]:.3f}, {gap[2]:.3f}]")
+                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
+                                 f"{len(ub)} / {len(by_label[agent])}", _ci(y, iqm), gap_cell))
+                    text.append(_gap_finding(setting, task_type, agent, ub, by_label[agent], x, y, scale))
+    if not rows:
+        return None, []
+    header = ("setting", "task type", "normalised", "upper bound IQM [95% CI]", "agent", "seeds (bound / agent)",
+              "agent IQM [95% CI]", "inference gap = bound − agent [95% CI]")
+    return Block("table", header=header, rows=tuple(rows)), text
+
+
+def learned_notes(groups: figures.Groups) -> list[str]:
+    """One paragraph per setting normalised with a learned reference: what the reference is and where it came from."""
+    out = []
+    for setting, by_label in groups.items():
+        runs = [r for rs in by_label.values() for r in rs]
+        entry = next((r.learned for r in runs if r.learned), None)
+        if entry is None or figures.scale_of(runs) != "learned":
+            continue
+        prov = entry["provenance"]
+        refs = "; ".join(f"'{t}' {r['learned']:.2f} against random {r['random']:.2f}"
+                         for t, r in sorted(entry["types"].items()))
+        seeds = ", ".join(map(str, prov["seeds"]))
+        note = (f"{setting} has no scripted oracle: its scores are normalised per task type with the learned "
+                f"reference of {Path(entry['path']).name}, (R − random)/(learned − random), where 'learned' is "
+                f"{prov['agent']}'s mean final test return at preset {prov['preset']} (seeds {seeds}; runs "
+                f"{', '.join(prov['runs'])}; commit {', '.join(c[:10] for c in prov['commits'])}; built {prov['date']}) "
+                f"and 'random' a seeded random policy's return on the same test tasks: {refs}. It is not an oracle: "
+                f"1 is what the agent told the task reached, not a solution of the task.")
+        ub = [r for r in runs if r.is_upper_bound]
+        if ub and _is_reference_source(ub):
+            note += (f" The {UPPER_BOUND_NAME} runs in this report were the reference's own (same folder names), so "
+                     f"their score is about 1 by construction and each gap is 1 minus the agent's score.")
+        out.append(note)
+    return out
+
+
 # ------------------------------------------------------------------------------------------ text
 def findings(groups: figures.Groups) -> list[str]:
     """Plain statements of what the final scores show, including 'did not learn' and 'no difference'."""
@@ -137,10 +277,15 @@ def findings(groups: figures.Groups) -> list[str]:
         for label, runs in by_label.items():
             scores, normalised = score_matrix(runs, None)
             lo, hi = stratified_bootstrap_ci(scores, iqm)
-            what = "oracle-normalised IQM" if normalised else "IQM return"
+            what = {"oracle": "oracle-normalised IQM", "learned": "IQM normalised with the learned reference",
+                    "": "IQM return"}[normalised]
             verdict = ""
             if normalised and hi < 0.1:
-                verdict = " It did not learn (below 0.1 of the oracle's margin over random)."
+                margin = "the oracle's" if normalised == "oracle" else "the learned reference's"
+                verdict = f" It did not learn (below 0.1 of {margin} margin over random)."
+            if normalised == "learned" and _is_reference_source(runs):
+                verdict += (" The learned reference was built from runs of these names, so this score is about 1 "
+                            "by construction.")
             interval = f"[{lo:.3f}, {hi:.3f}]" if len(runs) > 1 else "(one seed: no interval)"
             seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
             out.append(f"{setting}, {label} ({seeds}): final {what} {iqm(scores):.3f} {interval}.{verdict}")
@@ -243,9 +388,19 @@ def to_html(blocks: list[Block], out: Path) -> str:
     return "\n".join(parts) + "\n"
 
 
-def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench report") -> Path:
-    """Read the run folders under ``paths`` and write the report into ``out``; returns report.md's path."""
+def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench report",
+                learned_references: str | Path | None = None) -> Path:
+    """Read the run folders under ``paths`` and write the report into ``out``; returns report.md's path.
+
+    Settings without a scripted oracle are normalised with the learned-reference table at
+    ``learned_references`` (default: the committed ``mtbench/report/learned_references.json``)
+    where it has an entry for them; it is read only when some run has no oracle references.
+    """
+    from mtbench.report.references import attach, load_learned_references  # not at import: python -m references
+
     runs = load_runs(paths)
+    if any(not r.references for r in runs):
+        attach(runs, load_learned_references(learned_references))
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     groups = group(runs)
@@ -254,6 +409,20 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                          "last evaluation, on the meta-test tasks, after the meta-test adaptation protocol; "
                          "IQM and mean across seeds × test tasks with 95% stratified-bootstrap intervals "
                          "(rliable's method). A setting is an environment id with its reward mode.")]
+    blocks += [Block("p", text) for text in learned_notes(groups)]
+    table, gap_text = yardstick(groups)
+    if table is not None:
+        blocks += [Block("h2", "Against the upper bound: the inference gap"),
+                   Block("p", f"{UPPER_BOUND_NAME} is PEARL's SAC told each task's features instead of inferring "
+                              "them (PEARL's config, collection and meta-test protocol otherwise): what an agent reaches "
+                              "when task inference is free. The inference gap is its final IQM minus the agent's, on the "
+                              "same per-(seed, test task) scores as the tables below, with a 95% interval from "
+                              "independent stratified bootstraps of the two agents' seeds (2000 resamples, seed 0)."),
+                   Block("p", f"{UPPER_BOUND_NAME}'s meta-test episodes all know the task, so its adaptation curve "
+                              "is flat by construction: the adaptation figure draws it as a dashed horizontal "
+                              "reference line, not as adaptation."),
+                   table]
+        blocks += [Block("p", text) for text in gap_text]
     blocks.append(Block("h2", "Findings"))
     blocks += [Block("p", text) for text in findings(groups)]
     blocks += [Block("h2", "Final performance"), final_table(groups)]
@@ -270,15 +439,8 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
     blocks += [Block("h2", "Runs"),
                Block("table", header=("folder", "setting", "agent", "seed", "git commit"),
                      rows=tuple((r.path.name, r.setting, r.label, str(r.seed),
-                                 str(_commit(r))[:10]) for r in runs))]
+                                 run_commit(r)[:10]) for r in runs))]
     (out / "report.md").write_text(to_markdown(blocks))
     (out / "report.html").write_text(to_html(blocks, out))
     return out / "report.md"
 
-
-def _commit(run: RunData) -> str:
-    import json
-    try:
-        return json.loads((run.path / "config.json").read_text()).get("git_commit") or "unknown"
-    except (OSError, ValueError):
-        return "unknown"

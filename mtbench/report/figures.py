@@ -11,12 +11,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mtbench.report.runs import RunData  # noqa: E402
+from mtbench.report.runs import AGENT_NAMES, UPPER_BOUND, RunData  # noqa: E402
 from mtbench.report.stats import mean_band  # noqa: E402
 
 Groups = dict[str, dict[str, list[RunData]]]  # setting -> agent label -> runs (seeds)
 STYLES = ("-", "--", ":", "-.")
 PNG_METADATA = {"Software": None}  # no version strings: the same runs give the same bytes
+UPPER_BOUND_NAME = AGENT_NAMES[UPPER_BOUND]
 
 
 def _colors(groups: Groups) -> dict[str, str]:
@@ -53,13 +54,44 @@ def _save(fig, path: Path) -> None:
 
 
 def type_refs(run: RunData) -> dict[str, tuple[float, float]]:
-    """Per task type, the mean (oracle, random) return over the test tasks of references.json."""
+    """Per task type, the mean (oracle, random) return over the test tasks of references.json; where the
+    run has none, the setting's (learned, random) returns from the learned-reference table, if any."""
     if not run.references:
+        if run.learned:
+            return {t: (float(r["learned"]), float(r["random"])) for t, r in sorted(run.learned["types"].items())}
         return {}
     out: dict[str, list] = {}
     for t in run.references.get("tasks", []):
         out.setdefault(t["task_type"], []).append((t["oracle"], t["random"]))
     return {k: (float(np.mean([o for o, _ in v])), float(np.mean([r for _, r in v]))) for k, v in out.items()}
+
+
+def scale_of(runs: list[RunData]) -> str:
+    """How the runs' scores are normalised: "oracle" (every run has references.json), "learned" (every
+    run has its setting's learned reference, which only runs without an oracle get), or "" (raw returns)."""
+    if runs and all(r.references for r in runs):
+        return "oracle"
+    if runs and all(r.learned for r in runs):
+        return "learned"
+    return ""
+
+
+NORMALISED_AXIS = {"oracle": "oracle-normalised test return", "learned": "normalised test return (learned reference)",
+                   "": "test return (per episode)"}
+LEARNED_NOTE = (" Panels whose axis says 'learned reference' have no scripted oracle: they are normalised per "
+                "task type with the known-task agent's final return from the learned-reference table in place of "
+                "an oracle's, (R − random)/(learned − random).")
+
+
+def _learned_overall(runs: list[RunData]):
+    """(env steps, (runs, points)) mean normalised test return over test tasks, from the per-type columns
+    normalised with each type's learned reference, weighted by the type's number of test tasks."""
+    types = runs[0].types()
+    weights = np.array([[sum(r["task_type"] == t for r in final_records(run)) for t in types] for run in runs], np.float64)
+    parts = [eval_curve(runs, f"return_test_{t}", t) for t in types]
+    x = parts[0][0]
+    y = sum(w[:, None] * p[1] for w, p in zip(weights.T, parts)) / weights.sum(axis=1)[:, None]
+    return x, y
 
 
 def normalize(value, oracle: float, random: float):
@@ -112,15 +144,21 @@ def learning_curves(groups: Groups, path: Path) -> str:
     for ax, (setting, by_label) in zip(axes, groups.items()):
         all_runs = [r for runs in by_label.values() for r in runs]
         norm = _uses_normalized(all_runs)
+        learned = not norm and scale_of(all_runs) == "learned"
         for label, runs in by_label.items():
-            x, y = eval_curve(runs, "normalized_test" if norm else "return_test")
+            x, y = _learned_overall(runs) if learned else eval_curve(runs, "normalized_test" if norm else "return_test")
             seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
             _plot_band(ax, x, y, colors[label], f"{label} ({seeds})", alpha=0.2)
-        _label_axes(ax, setting, "oracle-normalised test return" if norm else "test return (per episode)")
+        _label_axes(ax, setting, NORMALISED_AXIS["oracle" if norm else "learned" if learned else ""])
     _save(fig, path)
     return ("Mean final-episode return on the meta-test tasks at each evaluation, oracle-normalised "
             "where the family has an oracle ((R − random)/(oracle − random)); lines are the mean "
-            "across seeds, bands a 95% bootstrap interval of that mean.")
+            "across seeds, bands a 95% bootstrap interval of that mean."
+            + (LEARNED_NOTE if _any_learned(groups) else ""))
+
+
+def _any_learned(groups: Groups) -> bool:
+    return any(scale_of([r for runs in by_label.values() for r in runs]) == "learned" for by_label in groups.values())
 
 
 def per_type_curves(groups: Groups, path: Path) -> str:
@@ -132,12 +170,13 @@ def per_type_curves(groups: Groups, path: Path) -> str:
                 has_refs = bool(type_refs(runs[0]))
                 x, y = eval_curve(runs, f"return_test_{task_type}", task_type if has_refs else None)
                 _plot_band(ax, x, y, colors[label], f"{label}: {task_type}", style)
-        has_refs = all(type_refs(r) for runs in by_label.values() for r in runs)
-        _label_axes(ax, setting, "oracle-normalised test return" if has_refs else "test return (per episode)")
+        all_runs = [r for runs in by_label.values() for r in runs]
+        has_refs = all(type_refs(r) for r in all_runs)
+        _label_axes(ax, setting, NORMALISED_AXIS[scale_of(all_runs) if has_refs else ""])
     _save(fig, path)
     return ("The same curves split by task type (line style), normalised per type with that type's "
             "oracle and random returns. A gap between types of one agent is the paper's observation "
-            "that PEARL favours some types over others.")
+            "that PEARL favours some types over others." + (LEARNED_NOTE if _any_learned(groups) else ""))
 
 
 def train_vs_test(groups: Groups, path: Path) -> str:
@@ -163,8 +202,10 @@ def final_records(run: RunData, split: str = "test") -> list[dict]:
 def adaptation(groups: Groups, path: Path) -> str:
     colors = _colors(groups)
     fig, axes = _grid(len(groups), "Adaptation at meta-test: return per context episode")
+    told = False
     for ax, (setting, by_label) in zip(axes, groups.items()):
         for label, runs in by_label.items():
+            first_level = True
             for style, task_type in zip(STYLES, runs[0].types()):
                 curves = []
                 for run in runs:
@@ -172,6 +213,15 @@ def adaptation(groups: Groups, path: Path) -> str:
                     if recs:
                         curves.append(np.mean([r["episode_returns"] for r in recs], axis=0))
                 if not curves or len({len(c) for c in curves}) != 1:
+                    continue
+                if runs[0].is_upper_bound:  # told the task in every episode: a level to reach, not adaptation
+                    told = True
+                    level, k = float(np.mean(curves)), len(curves[0])
+                    ax.plot([1, k], [level, level], linestyle=(0, (6, 3)), color=colors[label], linewidth=1.2,
+                            label=f"{label}: reference level" if first_level else None)
+                    ax.annotate(f"upper bound: {task_type}", (k, level), xytext=(-2, 3), textcoords="offset points",
+                                ha="right", va="bottom", fontsize=7, color=colors[label])
+                    first_level = False
                     continue
                 m, lo, hi = mean_band(np.array(curves))
                 k = np.arange(1, len(m) + 1)
@@ -185,7 +235,10 @@ def adaptation(groups: Groups, path: Path) -> str:
     _save(fig, path)
     return ("Return of each episode of the meta-test adaptation run at the last evaluation, mean over "
             "test tasks of a type; the first episodes explore with the prior, the later ones use the "
-            "posterior from the context gathered so far.")
+            "posterior from the context gathered so far."
+            + (f" {UPPER_BOUND_NAME} is told the task in every episode, so its return does not depend on the "
+               "episode: its dashed horizontal lines are its mean level per type, a reference, not an "
+               "adaptation curve." if told else ""))
 
 
 def modular_diagnostics(groups: Groups, path: Path) -> str | None:

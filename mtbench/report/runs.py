@@ -13,6 +13,8 @@ import numpy as np
 
 REQUIRED_CONFIG = ("algo", "env", "seed", "preset", "config")
 REQUIRED_COLUMNS = ("iteration", "env_steps", "grad_steps", "time_total_s", "return_train", "return_test")
+UPPER_BOUND = "known-task-sac"  # the agent told the task (baselines/known_task_sac.py): the yardstick
+AGENT_NAMES = {UPPER_BOUND: "known-task SAC (upper bound)"}  # algorithms the report names otherwise than by id
 
 
 class ReportError(ValueError):
@@ -38,6 +40,12 @@ class RunData:
     references: dict | None = None
     notes: list[str] = field(default_factory=list)
     variant: str = ""  # the config fields that tell this run's agent from others of its algorithm and setting
+    learned: dict | None = None  # the setting's learned-reference entry (references.py), where it has no oracle
+
+    @property
+    def is_upper_bound(self) -> bool:
+        """Told the task at every step (known-task SAC): a reference level, not a meta-learner."""
+        return self.algo == UPPER_BOUND
 
     @property
     def reward_mode(self) -> str:
@@ -46,7 +54,7 @@ class RunData:
     @property
     def label(self) -> str:
         """The agent as the report names it: the algorithm and the variant fields that change what it is."""
-        label = self.algo
+        label = AGENT_NAMES.get(self.algo, self.algo)
         if self.config.get("latent") is False:
             label += " (no z)"
         return f"{label} {self.variant}" if self.variant else label
@@ -145,6 +153,14 @@ def load_run(path: str | Path) -> RunData:
                    dict(config["config"]), progress, evals, references, notes)
 
 
+def run_commit(run: RunData) -> str:
+    """The git commit that config.json records ("unknown" where it has none)."""
+    try:
+        return json.loads((run.path / "config.json").read_text()).get("git_commit") or "unknown"
+    except (OSError, ValueError):
+        return "unknown"
+
+
 def find_run_dirs(paths: list[str | Path]) -> list[Path]:
     """Each path is a run folder (it has config.json) or a folder searched for run folders."""
     found: set[Path] = set()
@@ -192,7 +208,13 @@ def _name_variants(runs: list[RunData]) -> None:
     for run in runs:
         by_key.setdefault((run.setting, run.algo, run.config.get("latent")), []).append(run)
     for group in by_key.values():
-        fields = sorted({k for r in group for k in r.config} - NOT_VARIANT)
-        varying = [k for k in fields if len({repr(r.config[k]) for r in group if k in r.config}) > 1]
-        for run in group:
-            run.variant = " ".join(f"{k}={run.config.get(k)}" for k in varying)
+        # Runs of different presets are named by the preset, then by what differs among runs of one
+        # preset (a demo run beside fast reference runs is "[demo]", not a dozen fields).
+        presets = {r.preset for r in group}
+        for preset in sorted(presets):
+            same = [r for r in group if r.preset == preset]
+            fields = sorted({k for r in same for k in r.config} - NOT_VARIANT)
+            varying = [k for k in fields if len({repr(r.config[k]) for r in same if k in r.config}) > 1]
+            for run in same:
+                named = [f"[{preset}]"] if len(presets) > 1 else []
+                run.variant = " ".join(named + [f"{k}={run.config.get(k)}" for k in varying])

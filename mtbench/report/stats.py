@@ -4,7 +4,9 @@ A score matrix is (runs, tasks): one row per seed, one column per evaluated task
 interquartile mean of all entries (``scipy.stats.trim_mean(x, 0.25)``), the mean the mean of the
 per-task means; confidence intervals come from the stratified bootstrap (runs resampled with
 replacement independently within each task) with percentile intervals; the probability of
-improvement P(X > Y) is the Mann-Whitney U statistic over runs, averaged over tasks.
+improvement P(X > Y) is the Mann-Whitney U statistic over runs, averaged over tasks. The difference of two agents' IQMs
+(the report's inference gap) gets its interval from independent stratified bootstraps of the two
+matrices (``bootstrap_difference_ci``).
 ``tests/report/test_stats.py`` checks these against the rliable package when it is installed.
 """
 
@@ -27,20 +29,48 @@ def mean(scores: np.ndarray) -> float:
     return float(np.mean(np.mean(np.asarray(scores, np.float64), axis=0)))
 
 
-def stratified_bootstrap_ci(scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int = 2000,
-                            confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """Percentile interval of ``statistic`` under the stratified bootstrap of a (runs, tasks) matrix."""
+def _stratified_resamples(scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int,
+                          rng: np.random.Generator) -> np.ndarray:
+    """``statistic`` of ``reps`` stratified-bootstrap resamples of a (runs, tasks) matrix: in each
+    resample, every task's column draws its runs with replacement, independently of the others."""
     scores = np.asarray(scores, np.float64)
     runs, tasks = scores.shape
-    rng = np.random.default_rng(seed)
     values = np.empty(reps)
     cols = np.arange(tasks)
     for r in range(reps):
         rows = rng.integers(0, runs, (runs, tasks))
         values[r] = statistic(scores[rows, cols])
+    return values
+
+
+def _percentile_interval(values: np.ndarray, confidence: float) -> tuple[float, float]:
     alpha = (1.0 - confidence) / 2.0
     lo, hi = np.percentile(values, [100 * alpha, 100 * (1 - alpha)])
     return float(lo), float(hi)
+
+
+def stratified_bootstrap_ci(scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int = 2000,
+                            confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile interval of ``statistic`` under the stratified bootstrap of a (runs, tasks) matrix."""
+    values = _stratified_resamples(scores, statistic, reps, np.random.default_rng(seed))
+    return _percentile_interval(values, confidence)
+
+
+def bootstrap_difference_ci(x: np.ndarray, y: np.ndarray, statistic: Callable[[np.ndarray], float] = iqm,
+                            reps: int = 2000, confidence: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """``statistic(x) - statistic(y)`` of two agents' (runs, tasks) score matrices, with a percentile interval.
+
+    Each resample draws a stratified-bootstrap resample of ``x`` and, independently, one of ``y``
+    (the resampling of :func:`stratified_bootstrap_ci`; the two agents' runs are not paired, and
+    the matrices need not have the same tasks), and takes the difference of their statistics. The
+    resamples of ``x`` are those :func:`stratified_bootstrap_ci` draws with ``seed``, the ones of
+    ``y`` come from ``seed + 1``. Returns (difference, low, high).
+    """
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    vx = _stratified_resamples(x, statistic, reps, np.random.default_rng(seed))
+    vy = _stratified_resamples(y, statistic, reps, np.random.default_rng(seed + 1))
+    lo, hi = _percentile_interval(vx - vy, confidence)
+    return float(statistic(x) - statistic(y)), lo, hi
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:

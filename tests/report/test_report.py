@@ -16,20 +16,27 @@ TYPES = ("dir", "goal")
 TEST_TASKS = 4  # task i has type TYPES[i % 2]
 
 
-def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False):
-    """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower)."""
+def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False,
+              env="mtbench/WheelDirGoal-v0", types=TYPES, tasks=TEST_TASKS, references=True, preset="fast"):
+    """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower).
+
+    Test task i has type ``types[i % len(types)]``; the second type is the one ``goal_gap`` lowers.
+    ``references=False`` writes no references.json, as for a family without an oracle.
+    """
     run = root / name
     run.mkdir(parents=True)
-    cfg = {"reward_mode": "balanced", "kl_lambda": 0.1, **(config or {})}
-    (run / "config.json").write_text(json.dumps({"algo": algo, "env": "mtbench/WheelDirGoal-v0", "seed": seed,
-                                                 "preset": "fast", "config": cfg, "git_commit": "abc"}))
-    refs = {"tasks": [{"task_index": i, "task_type": TYPES[i % 2], "oracle": 100.0, "random": 0.0}
-                      for i in range(TEST_TASKS)], "oracle": 100.0, "random": 0.0}
-    (run / "references.json").write_text(json.dumps(refs))
+    cfg = {"reward_mode": "balanced", "kl_lambda": 0.1, "max_path_length": 20, **(config or {})}
+    (run / "config.json").write_text(json.dumps({"algo": algo, "env": env, "seed": seed,
+                                                 "preset": preset, "config": cfg, "git_commit": "abc"}))
+    type_of = {i: types[i % len(types)] for i in range(tasks)}
+    if references:
+        refs = {"tasks": [{"task_index": i, "task_type": type_of[i], "oracle": 100.0, "random": 0.0}
+                          for i in range(tasks)], "oracle": 100.0, "random": 0.0}
+        (run / "references.json").write_text(json.dumps(refs))
     rng = np.random.default_rng(seed)
     columns = ["iteration", "env_steps", "grad_steps", "time_total_s", "time_collect_s", "time_train_s",
-               "time_eval_s", "return_train", "return_test", "return_train_dir", "return_train_goal",
-               "return_test_dir", "return_test_goal", "normalized_test", "loss_qf"]
+               "time_eval_s", "return_train", "return_test", *(f"return_train_{t}" for t in types),
+               *(f"return_test_{t}" for t in types), *(["normalized_test"] if references else []), "loss_qf"]
     if anneal:
         columns += ["anneal_temperature", "anneal_accept_worse", "anneal_target_rate", "anneal_structure_type_mi"]
     lines = []
@@ -38,18 +45,19 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
         writer.writeheader()
         for it in range(iterations):
             frac = (it + 1) / iterations
-            finals = {i: 100 * (level * frac - (goal_gap if i % 2 else 0.0)) + rng.normal() for i in range(TEST_TASKS)}
+            finals = {i: 100 * (level * frac - (goal_gap if type_of[i] == types[-1] and len(types) > 1 else 0.0))
+                      + rng.normal() for i in range(tasks)}
             for i, r in finals.items():
-                lines.append({"iteration": it, "split": "test", "task_index": i, "task_type": TYPES[i % 2],
+                lines.append({"iteration": it, "split": "test", "task_index": i, "task_type": type_of[i],
                               "episode_returns": [r / 2, r], "final_return": r,
                               **({"structure": [[i % 2, 0, 0, 1]]} if anneal else {})})
             test = float(np.mean(list(finals.values())))
-            by_type = {t: float(np.mean([r for i, r in finals.items() if TYPES[i % 2] == t])) for t in TYPES}
+            by_type = {t: float(np.mean([r for i, r in finals.items() if type_of[i] == t])) for t in types}
             row = {"iteration": it, "env_steps": 1000 * (it + 1), "grad_steps": 500 * (it + 1),
                    "time_total_s": 30.0 * (it + 1), "time_collect_s": 1.0, "time_train_s": 25.0, "time_eval_s": 4.0,
-                   "return_train": test + 5, "return_test": test, "return_train_dir": by_type["dir"] + 5,
-                   "return_train_goal": by_type["goal"] + 5, "return_test_dir": by_type["dir"],
-                   "return_test_goal": by_type["goal"], "normalized_test": test / 100, "loss_qf": 1.0}
+                   "return_train": test + 5, "return_test": test, "loss_qf": 1.0,
+                   **{f"return_train_{t}": by_type[t] + 5 for t in types}, **{f"return_test_{t}": by_type[t] for t in types},
+                   **({"normalized_test": test / 100} if references else {})}
             if anneal:
                 row.update(anneal_temperature=0.1 / (it + 1), anneal_accept_worse=0.3 / (it + 1),
                            anneal_target_rate=0.3 / (it + 1), anneal_structure_type_mi=0.1 * it)
@@ -104,6 +112,17 @@ def test_runs_of_different_configs_are_different_agents(tmp_path):
     write_run(root, "c", seed=1, config={"kl_lambda": 1.0})
     labels = sorted({r.label for r in load_runs([root])})
     assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+
+
+def test_runs_of_different_presets_are_named_by_the_preset_then_by_what_differs_within_it(tmp_path):
+    root = tmp_path / "runs"
+    demo = {"num_iterations": 20, "net_size": 64, "batch_size": 64}
+    write_run(root, "demo", preset="demo", config=demo)
+    write_run(root, "fast-a", config={"num_iterations": 60, "net_size": 128, "precision": "bf16"})
+    write_run(root, "fast-b", seed=1, config={"num_iterations": 60, "net_size": 128, "precision": "fp32"})
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels == {"demo": "pearl [demo]", "fast-a": "pearl [fast] precision=bf16",
+                      "fast-b": "pearl [fast] precision=fp32"}
 
 
 def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):

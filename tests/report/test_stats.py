@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from mtbench.report.stats import iqm, mean, mean_band, probability_of_improvement, stratified_bootstrap_ci
+from mtbench.report.stats import (bootstrap_difference_ci, iqm, mean, mean_band, probability_of_improvement,
+                                  stratified_bootstrap_ci)
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -50,3 +51,27 @@ def test_agrees_with_rliable():
     width = theirs["x"][1, 0] - theirs["x"][0, 0]
     assert ours[0] == pytest.approx(theirs["x"][0, 0], abs=0.1 * width)
     assert ours[1] == pytest.approx(theirs["x"][1, 0], abs=0.1 * width)
+
+
+def test_difference_interval_on_a_hand_computed_case():
+    # x: one seed, so every resample is x itself: IQM 1. y: two seeds on one task, values 0 and 1; a
+    # resample draws two of them with replacement, and the IQM of two entries is their mean: 0, 0.5 or 1
+    # with probabilities 1/4, 1/2, 1/4. The difference is 1, 0.5 or 0: its 2.5th percentile is 0 and its
+    # 97.5th is 1 (each extreme has about 500 of the 2000 resamples), and the point estimate 1 - 0.5.
+    x, y = np.array([[1.0]]), np.array([[0.0], [1.0]])
+    assert bootstrap_difference_ci(x, y) == (0.5, 0.0, 1.0)
+    # Constant matrices have nothing to resample: the interval is the difference itself.
+    assert bootstrap_difference_ci(np.full((3, 4), 0.9), np.full((2, 5), 0.2)) == pytest.approx((0.7, 0.7, 0.7))
+
+
+def test_difference_interval_resamples_as_the_ci_and_the_two_agents_independently():
+    rng = np.random.default_rng(2)
+    x, y = rng.normal(0.8, 0.2, size=(3, 6)), rng.normal(0.3, 0.2, size=(4, 6))
+    d, lo, hi = bootstrap_difference_ci(x, y)
+    assert d == pytest.approx(iqm(x) - iqm(y)) and lo <= d <= hi
+    assert bootstrap_difference_ci(x, y) == (d, lo, hi)  # seeded
+    # Against a constant y, the interval is stratified_bootstrap_ci's: the same resamples of x.
+    assert bootstrap_difference_ci(x, np.zeros((2, 6)))[1:] == pytest.approx(stratified_bootstrap_ci(x, iqm))
+    # Not paired: an agent against a copy of itself gets an interval around 0, not a point at 0.
+    same, slo, shi = bootstrap_difference_ci(x, x.copy())
+    assert same == 0.0 and slo < 0 < shi

@@ -1,0 +1,132 @@
+"""Known-task SAC in the report: its label, the flat adaptation note, and the yardstick table (the inference gap)."""
+
+import re
+
+import numpy as np
+import pytest
+
+from mtbench.report import load_runs, make_report
+from mtbench.report.build import group, score_matrix, yardstick
+from mtbench.report.stats import bootstrap_difference_ci
+from tests.report.test_report import write_run
+
+UB = "known-task SAC (upper bound)"
+SETTING = "WheelDirGoal-v0 [balanced]"
+FLAT = "meta-test episodes all know the task, so its adaptation curve is flat by construction"
+
+
+@pytest.fixture
+def with_bound(tmp_path):
+    """Upper bound at 0.9 on both types; PEARL at 0.6 on 'dir' and 0.05 on 'goal'; Modular PEARL as the bound."""
+    root = tmp_path / "runs"
+    for seed in range(3):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9)
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.6, goal_gap=0.55)
+        write_run(root, f"mpearl-s{seed}", algo="modular-pearl", seed=seed, level=0.9, anneal=True)
+    return root
+
+
+def _table(text: str, first_header: str) -> list[list[str]]:
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(first_header))
+    rows = []
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def test_known_task_runs_get_a_readable_label(with_bound):
+    labels = sorted({r.label for r in load_runs([with_bound])})
+    assert labels == [UB, "modular-pearl", "pearl"]
+
+
+def test_yardstick_is_the_first_table_with_a_row_per_type_and_agent(with_bound, tmp_path):
+    text = make_report([with_bound], tmp_path / "out").read_text()
+    first_table = next(line for line in text.splitlines() if line.startswith("| "))
+    assert first_table.startswith("| setting | task type | normalised | upper bound IQM")
+    rows = _table(text, first_table)
+    assert [(r[0], r[1], r[4]) for r in rows] == [(SETTING, t, a) for t in ("all", "dir", "goal")
+                                                  for a in ("modular-pearl", "pearl")]
+    assert all(r[2] == "oracle" and r[5] == "3 / 3" for r in rows)
+    # The gap cell is bootstrap_difference_ci of the same score matrices the final table uses.
+    by_label = group(load_runs([with_bound]))[SETTING]
+    x, _ = score_matrix(by_label[UB], "goal")
+    y, _ = score_matrix(by_label["pearl"], "goal")
+    d, lo, hi = bootstrap_difference_ci(x, y)
+    goal_pearl = next(r for r in rows if r[1] == "goal" and r[4] == "pearl")
+    assert goal_pearl[7] == f"{d:.3f} [{lo:.3f}, {hi:.3f}]" and lo <= d <= hi and d == pytest.approx(0.85, abs=0.02)
+
+
+def test_gap_findings_follow_the_numbers(with_bound):
+    _, text = yardstick(group(load_runs([with_bound])))
+    goal = next(t for t in text if t.startswith(f"On {SETTING} 'goal'") and " pearl " in t)
+    assert re.search(r"the upper bound reaches 0\.9\d and pearl 0\.0\d: a gap of 0\.8\d \[0\.8\d, 0\.8\d\]", goal)
+    assert goal.endswith("pearl's shortfall is task inference, not control or budget.")
+    same = next(t for t in text if t.startswith(f"On {SETTING}, all test tasks") and "modular-pearl" in t)
+    assert same.endswith("no gap is detectable (the interval contains 0).")
+
+
+def test_an_upper_bound_below_0_8_says_the_budget_is_too_small(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.5)
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.1)
+    _, text = yardstick(group(load_runs([root])))
+    assert len(text) == 3 and all("the upper bound itself is below 0.8, so the budget is too small to separate "
+                                  "inference from control" in t for t in text)
+    assert "shortfall" not in " ".join(text)
+
+
+def test_one_seed_gives_no_interval_and_no_claim(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "kt-s0", algo="known-task-sac", level=0.9)
+    for seed in range(2):
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.2)
+    table, text = yardstick(group(load_runs([root])))
+    assert all(row[7].endswith("(one seed: no interval)") for row in table.rows)
+    assert all("the upper bound has one seed, so there is no interval and no claim about a gap" in t for t in text)
+
+
+def test_different_budgets_are_not_read_as_inference(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=6)
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.2)
+    _, text = yardstick(group(load_runs([root])))
+    assert all("the budgets differ" in t and "shortfall" not in t for t in text)
+
+
+def test_no_yardstick_or_flat_note_without_known_task_runs(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"pearl-s{seed}", seed=seed)
+    text = make_report([root], tmp_path / "out").read_text()
+    assert yardstick(group(load_runs([root]))) == (None, [])
+    assert "inference gap" not in text and "upper bound" not in text and FLAT not in text
+
+
+def test_the_report_says_the_adaptation_curve_is_flat_and_draws_a_reference_line(with_bound, tmp_path):
+    text = make_report([with_bound], tmp_path / "out").read_text()
+    assert sum(FLAT in line for line in text.splitlines()) == 1  # once, in the yardstick section
+    caption = next(line for line in text.splitlines() if line.startswith("*Return of each episode"))
+    assert "dashed horizontal lines are its mean level per type, a reference, not an adaptation curve" in caption
+
+
+def test_report_with_an_upper_bound_is_deterministic(with_bound, tmp_path):
+    a = make_report([with_bound], tmp_path / "a")
+    b = make_report([with_bound], tmp_path / "b")
+    assert a.read_bytes() == b.read_bytes()
+    assert (tmp_path / "a" / "report.html").read_bytes() == (tmp_path / "b" / "report.html").read_bytes()
+    for png in sorted((tmp_path / "a" / "figures").glob("*.png")):
+        assert png.read_bytes() == (tmp_path / "b" / "figures" / png.name).read_bytes()
+
+
+def test_a_setting_with_only_the_upper_bound_gets_its_row(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9)
+    table, text = yardstick(group(load_runs([root])))
+    assert [row[4] for row in table.rows] == ["(no other agent)"] * 3 and text == []
+    np.testing.assert_allclose(float(table.rows[0][3].split()[0]), 0.9, atol=0.02)
