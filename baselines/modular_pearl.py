@@ -106,6 +106,9 @@ class ModularPEARLConfig(PEARLConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.task_supervision_weight != 0:
+            raise ValueError(f"task_supervision_weight is PEARL's belief supervision; Modular PEARL does not "
+                             f"implement it, got {self.task_supervision_weight}")
         for name in ("num_nodes", "num_edge_types", "num_graph_layers", "anneal_chain_steps", "anneal_history"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

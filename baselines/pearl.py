@@ -135,6 +135,10 @@ class PEARLConfig:
     """'fp32' (numerically PEARL) or 'bf16' (autocast network passes to bfloat16)."""
     num_threads: int = 2
     """torch threads for training (collection always uses one, so the physics threads get the cores)."""
+    task_supervision_weight: float = 0.0
+    """Not oyster's (0 is PEARL): weight of an auxiliary encoder loss, the squared error of a linear read-out of
+    the posterior mean against the task's features (``TaskDistribution.task_features``), the belief supervision
+    of Humplik et al. 2019. Privileged at meta-training only: meta-test inference is unsupervised as ever."""
 
     def __post_init__(self):
         check_config(self)
@@ -169,6 +173,8 @@ def check_config(cfg: PEARLConfig) -> None:
     if cfg.num_steps_per_eval < cfg.max_path_length:
         raise ValueError(f"num_steps_per_eval ({cfg.num_steps_per_eval}) must hold at least one episode of "
                          f"max_path_length ({cfg.max_path_length})")
+    if cfg.task_supervision_weight < 0:
+        raise ValueError(f"task_supervision_weight must be >= 0, got {cfg.task_supervision_weight}")
     if not 0.0 < cfg.soft_target_tau <= 1.0 or not 0.0 <= cfg.discount <= 1.0:
         raise ValueError(f"soft_target_tau must be in (0, 1] and discount in [0, 1], got "
                          f"{cfg.soft_target_tau} and {cfg.discount}")
@@ -308,6 +314,17 @@ class PEARLAgent(torch.nn.Module):
         self.target_vf.load_state_dict(self.vf.state_dict())
         self.latent_size = code
         self.use_ib = cfg.use_information_bottleneck and self.encoder is not None
+        self.task_head: torch.nn.Linear | None = None  # the belief read-out, made by add_task_head
+
+    def add_task_head(self, num_features: int, generator: torch.Generator) -> None:
+        """A linear read-out of the posterior mean to the task's features (``task_supervision_weight``),
+        initialised as torch's Linear but from ``generator`` (not zero: with both the read-out and the
+        posterior mean near zero, neither would get a gradient)."""
+        self.task_head = torch.nn.Linear(self.latent_size, num_features)
+        bound = 1.0 / math.sqrt(self.latent_size)
+        with torch.no_grad():
+            self.task_head.weight.uniform_(-bound, bound, generator=generator)
+            self.task_head.bias.zero_()
 
     def encode(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size).
@@ -375,6 +392,11 @@ def policy_loss(log_pi: torch.Tensor, min_q_new: torch.Tensor, mean: torch.Tenso
     return (log_pi - min_q_new).mean() + mean_reg * mean.pow(2).mean() + std_reg * log_std.pow(2).mean()
 
 
+def supervision_loss(predicted: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+    """Σ over features, mean over tasks, of the squared error of the belief read-out."""
+    return ((predicted - features) ** 2).sum(dim=-1).mean()
+
+
 # ----------------------------------------------------------------------------------------- update
 def adam(params, lr: float) -> torch.optim.Adam:
     """Adam as oyster's, with torch's fused kernel (one pass over each parameter, not a dozen ops)."""
@@ -390,9 +412,14 @@ class Optimizers:
 
     @classmethod
     def create(cls, agent: PEARLAgent, cfg: PEARLConfig) -> Optimizers:
+        """Adam per network; the context optimiser also trains the belief read-out where there is one."""
+        context = None
+        if agent.encoder is not None:
+            head = getattr(agent, "task_head", None)
+            context = adam(list(agent.encoder.parameters()) + ([] if head is None else list(head.parameters())),
+                           cfg.context_lr)
         return cls(adam(agent.policy.parameters(), cfg.policy_lr), adam(agent.qf.parameters(), cfg.qf_lr),
-                   adam(agent.vf.parameters(), cfg.vf_lr),
-                   None if agent.encoder is None else adam(agent.encoder.parameters(), cfg.context_lr))
+                   adam(agent.vf.parameters(), cfg.vf_lr), context)
 
     def _named(self) -> dict:
         return {name: getattr(self, name) for name in ("policy", "qf", "vf", "context") if getattr(self, name) is not None}
@@ -413,12 +440,13 @@ def _autocast(precision: str):
 
 def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str, torch.Tensor],
            context: torch.Tensor, generator: torch.Generator, structures: torch.Tensor | None = None,
-           ) -> dict[str, torch.Tensor]:
+           task_features: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """One PEARL gradient step (oyster's ``_take_step``) on a meta-batch: batch fields (T, B, dim).
 
     ``structures`` is passed through to the networks: Modular PEARL's graph structures (T, edges),
     or a function of the sampled z (T, latent) giving them, called before any loss (Modular
-    PEARL anneals each task's structure with the step's z); PEARL has none.
+    PEARL anneals each task's structure with the step's z); PEARL has none. ``task_features`` (T, F),
+    given only with ``task_supervision_weight`` > 0, are the targets of the encoder's belief supervision.
     """
     tasks, b, _ = batch["obs"].shape
     flat = {k: v.reshape(tasks * b, -1) for k, v in batch.items()}
@@ -444,7 +472,10 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
     opt.qf.zero_grad(set_to_none=True)
     if opt.context is not None:
         opt.context.zero_grad(set_to_none=True)
-    (cfg.kl_lambda * kl + qf_loss).backward()
+    encoder_loss = cfg.kl_lambda * kl + qf_loss
+    if task_features is not None:
+        encoder_loss = encoder_loss + cfg.task_supervision_weight * supervision_loss(agent.task_head(mu), task_features)
+    encoder_loss.backward()
     opt.qf.step()
     if opt.context is not None:
         opt.context.step()
@@ -502,6 +533,8 @@ class PEARL:
 
     def make_agent(self, generator: torch.Generator) -> tuple[PEARLAgent, Optimizers]:
         agent = PEARLAgent(self.obs_dim, self.act_dim, self.cfg, generator)
+        if self.cfg.task_supervision_weight > 0:
+            agent.add_task_head(self.dist.num_task_features, generator)
         return agent, Optimizers.create(agent, self.cfg)
 
     # The sampler's agent interface: a code is z.
@@ -604,7 +637,10 @@ class PEARL:
         """One gradient step on the meta-batch of train tasks ``indices`` (context: the encoder's transitions)."""
         rows = torch.from_numpy(encoder_input({k: v.numpy() for k, v in context.items()},
                                               self.cfg.use_next_obs_in_context))
-        return update(self.agent, self.opt, self.cfg, batch, rows, self.torch_gen)
+        targets = None
+        if self.cfg.task_supervision_weight > 0:
+            targets = torch.from_numpy(np.stack([self.dist.task_features(self.train_tasks[i]) for i in indices]))
+        return update(self.agent, self.opt, self.cfg, batch, rows, self.torch_gen, task_features=targets)
 
     def iteration(self, it: int) -> dict[str, float]:
         """Collect (the initial pool first, at iteration 0) and train; returns timings and mean losses."""

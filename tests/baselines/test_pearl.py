@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from baselines.pearl import (FAMILY_OVERRIDES, PEARL, PRESETS, Optimizers, PEARLAgent, PEARLConfig, bellman_loss,
-                             make_config, policy_loss, update, value_loss)
+                             make_config, policy_loss, supervision_loss, update, value_loss)
 
 
 def test_paper_preset_is_oyster_and_family_overrides_apply():
@@ -93,6 +93,29 @@ def test_encoder_learns_only_from_the_critic_and_the_kl():
     cfg_ib = small_cfg(kl_lambda=1.0)
     update(agent, opt, cfg_ib, batch, context, torch.Generator().manual_seed(1))
     assert any(not torch.equal(g, p.grad) for g, p in zip(grads, agent.encoder.parameters()))
+
+
+def test_task_supervision_trains_a_read_out_of_the_posterior_toward_the_tasks_features():
+    cfg = small_cfg(task_supervision_weight=1.0, context_lr=1e-2)
+    agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    assert agent.task_head is None, "PEARL itself has no read-out"
+    agent.add_task_head(3, torch.Generator().manual_seed(2))
+    opt = Optimizers.create(agent, cfg)
+    assert any(p is agent.task_head.weight for p in opt.context.param_groups[0]["params"])
+    batch, context = make_batch()
+    targets = torch.eye(3)[torch.arange(len(context)) % 3]  # one target per meta-batch task
+    with torch.no_grad():
+        before = float(supervision_loss(agent.task_head(agent.encode(context)[0]), targets))
+    for step in range(100):
+        update(agent, opt, cfg, batch, context, torch.Generator().manual_seed(step), task_features=targets)
+    with torch.no_grad():
+        after = float(supervision_loss(agent.task_head(agent.encode(context)[0]), targets))
+    # Below what any prediction shared by all tasks can reach (the targets' variance, 2/3): the
+    # encoder itself learned to tell the tasks' contexts apart, not only the read-out's bias.
+    constant_floor = float(((targets - targets.mean(0)) ** 2).sum(-1).mean())
+    assert after < 0.5 * constant_floor < before, (before, constant_floor, after)
+    with pytest.raises(ValueError, match="task_supervision_weight must be >= 0"):
+        small_cfg(task_supervision_weight=-1.0)
 
 
 def test_bf16_update_runs_and_stays_finite():
