@@ -389,6 +389,16 @@ class AgentPlugin:
         return train(self.algorithm, cfg, env_id=config["env"], seed=config["seed"], preset=config["preset"],
                      out=run_dir, resume=True, stat_names=list(self.stat_names))
 
+    def load(self, run_dir: str | Path):
+        """The run's algorithm restored from its last checkpoint, and that checkpoint's iteration."""
+        config, cfg = self.config_of(run_dir)
+        state = load_checkpoint(run_dir)
+        if state is None:
+            raise RunError(f"{run_dir} has no checkpoint (its small files alone cannot be replayed)")
+        algo = self.algorithm(config["env"], cfg, config["seed"])
+        algo.load_state_dict(state["state"])
+        return algo, int(state["iteration"])
+
     def evaluate(self, run_dir: str | Path) -> list[dict]:
         _, cfg = self.config_of(run_dir)
         return evaluate_run(self.algorithm, cfg, run_dir)

@@ -29,15 +29,10 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args()
     config = runner.read_config(args.run_dir)
-    plugin = load_agent(config["algo"])
-    _, cfg = plugin.config_of(args.run_dir)
-    state = runner.load_checkpoint(args.run_dir)
-    if state is None:
-        raise SystemExit(f"{args.run_dir} has no checkpoint (its small files alone cannot be replayed)")
-    algo = plugin.algorithm(config["env"], cfg, config["seed"])
-    algo.load_state_dict(state["state"])
+    algo, iteration = load_agent(config["algo"]).load(args.run_dir)
+    cfg = algo.cfg
     env = gym.make(config["env"], reward_mode=cfg.reward_mode, max_episode_steps=cfg.max_path_length)
-    print(f"{args.run_dir}: iteration {state['iteration']}, {config['env']}")
+    print(f"{args.run_dir}: iteration {iteration}, {config['env']}")
     try:
         for task in algo.test_tasks:
             trajectories, code = [], None

@@ -102,18 +102,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     config = runner.read_config(args.run_dir)
-    plugin = load_agent(config["algo"])
-    _, cfg = plugin.config_of(args.run_dir)
-    state = runner.load_checkpoint(args.run_dir)
-    if state is None:
-        raise SystemExit(f"{args.run_dir} has no checkpoint (its small files alone cannot be probed)")
-    algo = plugin.algorithm(config["env"], cfg, config["seed"])
-    algo.load_state_dict(state["state"])
+    algo, iteration = load_agent(config["algo"]).load(args.run_dir)
+    cfg = algo.cfg
     torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
     algo.torch_gen.manual_seed(args.seed)
     n_types = len(algo.dist.types)
-    print(f"{args.run_dir}: {config['algo']} on {config['env']} ({cfg.reward_mode}), iteration {state['iteration']}, "
+    print(f"{args.run_dir}: {config['algo']} on {config['env']} ({cfg.reward_mode}), iteration {iteration}, "
           f"context size in training {cfg.embedding_batch_size}")
     print("| split | z from | normalised return | mean posterior variance | R² of the task parameters from mu |")
     print("| --- | --- | --- | --- | --- |")
