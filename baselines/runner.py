@@ -392,7 +392,7 @@ class AgentPlugin:
     def load(self, run_dir: str | Path):
         """The run's algorithm restored from its last checkpoint, and that checkpoint's iteration."""
         config, cfg = self.config_of(run_dir)
-        state = load_checkpoint(run_dir)
+        state = load_checkpoint(Path(run_dir))
         if state is None:
             raise RunError(f"{run_dir} has no checkpoint (its small files alone cannot be replayed)")
         algo = self.algorithm(config["env"], cfg, config["seed"])
