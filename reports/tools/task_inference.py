@@ -19,6 +19,13 @@ of the task's parameter features (``TaskDistribution.task_features`` without the
 a goal's (x, y), a direction's (cos, sin)) predicted from the posterior mean by leave-one-out
 ridge regression on (mu, mu²), over the tasks of a split.
 
+For 'goal' tasks (a 2-D ``goal`` parameter), it then splits what the posterior knows into the
+goal's distance from the start and its direction (linear leave-one-out R² of each from the
+posterior mean, over up to 60 train tasks with replay contexts), and asks whether the same
+contexts hold the goal at all: with the original reward (−‖p′ − g‖) the goal is the least-squares
+solution of the context's own transitions, given their next positions (the first two observation
+entries, as in the Point and Wheel families).
+
 Reading it: if ``replay context`` scores high where ``online`` does not, training and meta-test
 contexts differ (exploration data, context size); if R² is high but the return low, z knows the
 task and the policy cannot use it; if R² is low everywhere, the encoder does not infer the task.
@@ -92,6 +99,49 @@ def loo_r2(x: np.ndarray, y: np.ndarray, ridge: float = 1e-2) -> float:
     return float(1.0 - ((y - pred) ** 2).sum() / ((y - y.mean(0)) ** 2).sum())
 
 
+def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
+    """Leave-one-out R² of y from [1, x] by least squares."""
+    phi = np.concatenate([np.ones((len(x), 1)), x], axis=1)
+    pred = np.zeros_like(y)
+    for i in range(len(x)):
+        keep = np.arange(len(x)) != i
+        pred[i] = phi[i] @ np.linalg.lstsq(phi[keep], y[keep], rcond=None)[0]
+    return float(1.0 - ((y - pred) ** 2).sum() / ((y - y.mean(0)) ** 2).sum())
+
+
+def goal_from_context(next_xy: np.ndarray, rewards: np.ndarray, iterations: int = 50) -> np.ndarray:
+    """The g minimising Σ (‖p′ − g‖ + r)² over a context (Gauss-Newton from the positions' mean)."""
+    g = next_xy.mean(0) + 1e-3
+    for _ in range(iterations):
+        diff = g - next_xy
+        dist = np.linalg.norm(diff, axis=1) + 1e-9
+        residual = dist + rewards
+        jac = diff / dist[:, None]
+        g = g - np.linalg.lstsq(jac, residual, rcond=None)[0]
+    return g
+
+
+def goal_report(algo, cfg, rng: np.random.Generator) -> None:
+    tasks = [t for t in algo.train_tasks if "goal" in t.params][:60]
+    if len(tasks) < 10:
+        return
+    replay = algo.enc_replay.sample([t.index for t in tasks], cfg.embedding_batch_size, rng)
+    mu, _ = posterior(algo, [{k: v[i] for k, v in replay.items()} for i in range(len(tasks))])
+    goals = np.array([t.params["goal"] for t in tasks])
+    angle = np.arctan2(goals[:, 1], goals[:, 0])
+    print(f"\n'goal' train tasks ({len(tasks)}), replay contexts of {cfg.embedding_batch_size} transitions:")
+    print(f"- R² from the posterior mean: the goal's distance {linear_r2(mu.numpy(), np.linalg.norm(goals, axis=1)[:, None]):.2f}, "
+          f"its direction (cos, sin) {linear_r2(mu.numpy(), np.c_[np.cos(angle), np.sin(angle)]):.2f}, "
+          f"the goal (x, y) {linear_r2(mu.numpy(), goals):.2f}")
+    xy, r = replay["next_obs"][:, :, :2].astype(np.float64), replay["rewards"][:, :, 0].astype(np.float64)
+    print(f"- the contexts' positions: spread (std) {xy.std(1).mean():.3f} m, mean distance from the start "
+          f"{np.linalg.norm(xy, axis=-1).mean():.2f} m")
+    if cfg.reward_mode == "original":
+        errors = [np.linalg.norm(goal_from_context(xy[i], r[i]) - goals[i]) for i in range(len(tasks))]
+        print(f"- the goal solved from each context's own transitions (least squares on r = −‖p′ − g‖): error median "
+              f"{np.median(errors):.3f} m, 75th percentile {np.percentile(errors, 75):.3f} m")
+
+
 def normalise(returns: list[float], refs: list[dict]) -> float:
     return float(np.mean([(r - t["random"]) / (t["oracle"] - t["random"]) for r, t in zip(returns, refs)]))
 
@@ -135,6 +185,7 @@ def main() -> None:
             for name, returns, m, v in rows:
                 info = ("", "") if m is None else (f"{float(v.mean()):.4f}", f"{loo_r2(m.numpy(), params):.2f}")
                 print(f"| {split} | {name} | {normalise(returns, refs):.3f} | {info[0]} | {info[1]} |")
+        goal_report(algo, cfg, rng)
     finally:
         algo.close()
 
