@@ -191,20 +191,23 @@ def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunDa
         return text + (f": being told the task {'raises' if lo > 0 else 'lowers'} the return at this budget, but "
                        "without an oracle or a learned reference there is no saying whether the upper bound solves "
                        "the task, so the gap is not read as the cost of inference.")
-    if u < SOLVED:
-        return text + (f": the upper bound itself is below {SOLVED}, so the budget is too small to separate "
-                       f"inference from control for {'these tasks' if task_type is None else 'this type'}"
-                       + ("; no gap is detectable either (the interval contains 0)." if none else "."))
-    if none:
-        return text + ": no gap is detectable (the interval contains 0)."
-    if hi < 0:
-        return text + (f": {agent} scores above the upper bound, so being told the task did not help at this "
-                       "budget and the gap says nothing about inference.")
     (ub_presets, ub_grad), (presets, grad) = _budget(ub), _budget(runs)
     if (ub_presets, ub_grad) != (presets, grad):
         return text + (f": but the budgets differ (the upper bound {'/'.join(ub_presets)}, {'/'.join(map(str, ub_grad))} "
                        f"gradient steps; {agent} {'/'.join(presets)}, {'/'.join(map(str, grad))}), so the gap mixes "
                        "task inference with budget.")
+    what = "these tasks" if task_type is None else "this type"
+    if none:
+        below = f"; the upper bound itself is below {SOLVED}, so the budget is too small for {what}" if u < SOLVED else ""
+        return text + f": no gap is detectable (the interval contains 0){below}."
+    if hi < 0:
+        return text + (f": {agent} scores above the upper bound, so being told the task did not help at this "
+                       "budget and the gap says nothing about inference.")
+    if u < SOLVED and scale == "oracle":
+        # The agent's shortfall from the oracle splits into the upper bound's own and the gap.
+        return text + (f": the upper bound itself is below {SOLVED}, so the budget is too small to solve {what}; "
+                       f"of {agent}'s shortfall from the oracle ({1 - a:.2f}), {1 - u:.2f} is budget and control "
+                       f"(the upper bound's own) and {g:.2f} is the cost of inferring the task at this budget.")
     if scale == "learned":
         return text + (f": {agent}'s shortfall against the upper bound is task inference, not control or budget "
                        "(with no oracle, whether the upper bound itself solves the task is not known).")

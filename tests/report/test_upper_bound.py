@@ -68,15 +68,23 @@ def test_gap_findings_follow_the_numbers(with_bound):
     assert same.endswith("no gap is detectable (the interval contains 0).")
 
 
-def test_an_upper_bound_below_0_8_says_the_budget_is_too_small(tmp_path):
+def test_an_upper_bound_below_0_8_splits_the_shortfall_into_budget_and_inference(tmp_path):
     root = tmp_path / "runs"
     for seed in range(2):
         write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.5)
         write_run(root, f"pearl-s{seed}", seed=seed, level=0.1)
-    _, text = yardstick(group(load_runs([root])))
-    assert len(text) == 3 and all("the upper bound itself is below 0.8, so the budget is too small to separate "
-                                  "inference from control" in t for t in text)
-    assert "shortfall" not in " ".join(text)
+    table, text = yardstick(group(load_runs([root])))
+    assert len(text) == 3 and all("the upper bound itself is below 0.8, so the budget is too small to solve" in t
+                                  for t in text)
+    # 1 - agent = (1 - bound) + gap, with the numbers of the row.
+    for row, line in zip(table.rows, text):
+        u, a, g = (float(cell.split()[0]) for cell in (row[3], row[6], row[7]))
+        found = re.search(r"shortfall from the oracle \((-?[\d.]+)\), (-?[\d.]+) is budget and control .* and "
+                          r"(-?[\d.]+) is the cost of inferring", line)
+        assert found, line
+        short, budget, gap = map(float, found.groups())
+        assert short == pytest.approx(1 - a, abs=0.006) and budget == pytest.approx(1 - u, abs=0.006)
+        assert gap == pytest.approx(g, abs=0.006) and short == pytest.approx(budget + gap, abs=0.011)
 
 
 def test_one_seed_gives_no_interval_and_no_claim(tmp_path):
