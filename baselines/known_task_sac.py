@@ -77,24 +77,26 @@ class KnownTaskSAC(PEARL):
 
     def __init__(self, env_id: str, cfg: KnownTaskSACConfig, seed: int):
         super().__init__(env_id, cfg, seed)
-        self.train_features = torch.from_numpy(np.stack([self.dist.task_features(t) for t in self.train_tasks]))
+        self.train_features = np.stack([self.dist.task_features(t) for t in self.train_tasks])  # host, as the buffers
 
     def make_agent(self, generator: torch.Generator) -> tuple[KnownTaskAgent, Optimizers]:
         agent = KnownTaskAgent(self.obs_dim, self.act_dim, self.dist.num_task_features, self.cfg, generator)
+        agent.to(self.device)
         return agent, Optimizers.create(agent, self.cfg)
 
     def task_codes(self, tasks) -> torch.Tensor:
-        return torch.from_numpy(np.stack([self.dist.task_features(t) for t in tasks]))
+        """The tasks' features on the device: the codes a rollout keeps from its first step to its last."""
+        return self.to_device({"features": np.stack([self.dist.task_features(t) for t in tasks])})["features"]
 
     def _collect(self, vec, indices: list[int], num_steps: int, posterior: bool, add_to_enc: bool) -> None:
         super()._collect(vec, indices, num_steps, posterior, add_to_enc=False)  # no encoder, no encoder buffer
 
-    def sample_context(self, indices: list[int]) -> torch.Tensor:
+    def sample_context(self, indices: list[int]) -> np.ndarray:
         """Not transitions: the meta-batch's task features, which ``KnownTaskAgent.encode`` passes through."""
         return self.train_features[indices]
 
-    def train_step(self, indices, batch, context):
-        stats = pearl.update(self.agent, self.opt, self.cfg, batch, context, self.torch_gen)
+    def train_step(self, indices, inputs):
+        stats = pearl.update(self.agent, self.opt, self.cfg, inputs["batch"], inputs["context"], self.torch_gen)
         for key in ("loss_kl", "latent_z_mean_abs", "latent_z_var"):
             stats.pop(key)
         return stats

@@ -68,7 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from baselines import pearl
+from baselines import devices, pearl
 from baselines.networks import ContextEncoder, GraphEncoder, GraphEnsemble, tanh_gaussian
 from baselines.pearl import PEARL, PEARLConfig, adam, encoder_input, encoder_input_size, product_of_gaussians
 from baselines.runner import AgentPlugin
@@ -218,7 +218,7 @@ def critic_losses(agent: ModularPEARLAgent, cfg: ModularPEARLConfig, context: di
     flat = {k: v.reshape(1, t * n, -1).expand(s, -1, -1).reshape(s * t * n, -1) for k, v in context.items()}
     z_rows = z.repeat_interleave(n, dim=0).repeat(s, 1)
     g = structures.reshape(s * t, -1)
-    with torch.no_grad(), pearl._autocast(cfg.precision):
+    with torch.no_grad(), devices.autocast(cfg.precision, structures.device):
         q = agent.q(flat["obs"], flat["actions"], z_rows, g).float()
         v_next = agent.target_v(flat["next_obs"], z_rows, g).float()
     target = flat["rewards"] * cfg.reward_scale + (1.0 - flat["terminals"]) * cfg.discount * v_next
@@ -246,27 +246,31 @@ def anneal_step(loss: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], curr
     ``log_p`` (T, edges, types) the proposal distribution p(G|c); ``tau`` >= 0 (0: accept only
     proposals that do not make the loss worse). A proposal that redraws an edge's own type leaves
     the structure as it is whatever the acceptance, so only the tasks whose proposal changes it are
-    evaluated. Returns the new structures, the loss increases of the worse proposals, and counts.
+    evaluated. Returns the new structures, the loss increases of the worse proposals (on the host), and counts.
     """
     t, edges = current.shape
-    rows = torch.arange(t)
-    edge = torch.randint(edges, (t,), generator=generator)
+    device = current.device
+    rows = torch.arange(t, device=device)
+    edge = torch.randint(edges, (t,), generator=generator, device=device)
     new_type = torch.multinomial(log_p[rows, edge].detach().float().exp(), 1, generator=generator)[:, 0]
     proposed = current.clone()
     proposed[rows, edge] = new_type
-    u = torch.rand(t, generator=generator)
+    u = torch.rand(t, generator=generator, device=device)
     changed = new_type != current[rows, edge]
-    delta = torch.zeros(t)
+    delta = torch.zeros(t, device=device)
     moved = changed.nonzero()[:, 0]
     if len(moved):
         losses = loss(torch.stack([current[moved], proposed[moved]]), moved)
         delta[moved] = losses[1] - losses[0]  # L_proposed - L_current
     worse = delta > 0
-    accept_worse = u < torch.exp(-delta / tau) if tau > 0 else torch.zeros(t, dtype=torch.bool)
+    accept_worse = u < torch.exp(-delta / tau) if tau > 0 else torch.zeros(t, dtype=torch.bool, device=device)
     accept = ~worse | accept_worse
-    stats = AnnealStats(proposals=int(changed.sum()), improving=int((changed & ~worse).sum()),
-                        worse=int((changed & worse).sum()), worse_accepted=int((changed & worse & accept_worse).sum()))
-    return torch.where(accept[:, None], proposed, current), delta[changed & worse], stats
+    # The counts and the loss increases (which set the temperatures) go to the host in one copy.
+    host = torch.stack([delta, changed.float(), worse.float(), accept_worse.float()]).cpu()
+    changed_h, worse_h = host[1] > 0, (host[1] > 0) & (host[2] > 0)
+    stats = AnnealStats(proposals=int(changed_h.sum()), improving=int((changed_h & ~worse_h).sum()),
+                        worse=int(worse_h.sum()), worse_accepted=int((worse_h & (host[3] > 0)).sum()))
+    return torch.where(accept[:, None], proposed, current), host[0][worse_h], stats
 
 
 def temperature_for_rate(rate: float, increases: np.ndarray) -> float | None:
@@ -323,8 +327,10 @@ class ModularPEARL(PEARL):
 
     def __init__(self, env_id: str, cfg: ModularPEARLConfig, seed: int):
         super().__init__(env_id, cfg, seed)
-        struct_gen = torch.Generator().manual_seed(int(np.random.SeedSequence(seed, spawn_key=(10,)).generate_state(1)[0]))
-        self.structures = torch.randint(cfg.num_edge_types, (len(self.train_tasks), cfg.num_edges), generator=struct_gen)
+        # Drawn on the host, as the initial weights are, so a seed starts every device from the same structures.
+        struct_gen = torch.Generator().manual_seed(pearl._seed_of(seed, 10))
+        self.structures = torch.randint(cfg.num_edge_types, (len(self.train_tasks), cfg.num_edges),
+                                        generator=struct_gen).to(self.device)
         self.increases = np.zeros(0)  # the recent worse-proposal loss increases (newest last)
         self.tau_train: float | None = None
         self.target_rate = cfg.accept_rate_start
@@ -332,7 +338,7 @@ class ModularPEARL(PEARL):
         self._chain_taus: list[float] | None = None
 
     def make_agent(self, generator: torch.Generator):
-        agent = ModularPEARLAgent(self.obs_dim, self.act_dim, self.cfg, generator)
+        agent = ModularPEARLAgent(self.obs_dim, self.act_dim, self.cfg, generator).to(self.device)
         self.graph_opt = adam(agent.graph_encoder.parameters(), self.cfg.graph_lr)
         return agent, pearl.Optimizers.create(agent, self.cfg)
 
@@ -346,7 +352,8 @@ class ModularPEARL(PEARL):
 
     def prior_codes(self, n: int) -> torch.Tensor:
         z = super().prior_codes(n)[:, :self.agent.latent_size]
-        return self._join(z, torch.randint(self.cfg.num_edge_types, (n, self.cfg.num_edges), generator=self.torch_gen))
+        return self._join(z, torch.randint(self.cfg.num_edge_types, (n, self.cfg.num_edges), generator=self.torch_gen,
+                                           device=self.device))
 
     @torch.no_grad()
     def posterior_codes(self, contexts: list[dict[str, np.ndarray]], previous: torch.Tensor | None = None) -> torch.Tensor:
@@ -356,10 +363,8 @@ class ModularPEARL(PEARL):
         """
         out: list = [None] * len(contexts)
         for group in pearl.same_length_groups(contexts):
-            ctx = {k: torch.as_tensor(np.stack([contexts[i][k] for i in group]), dtype=torch.float32)
-                   for k in contexts[group[0]]}
-            rows = torch.as_tensor(np.stack([encoder_input(contexts[i], self.cfg.use_next_obs_in_context) for i in group]),
-                                   dtype=torch.float32)
+            ctx = self.to_device(pearl.stacked(contexts, group))
+            rows = encoder_input(ctx, self.cfg.use_next_obs_in_context)
             mu, var = self.agent.encode(rows)
             z = pearl.sample_z(mu, var, self.torch_gen) if self.agent.use_ib else mu
             log_p = self.agent.graph_encoder(rows)
@@ -398,6 +403,7 @@ class ModularPEARL(PEARL):
         before = self.structures.clone()
         out = super().iteration(it)
         self._chain_taus = None  # evaluation anneals with the temperatures training ended on
+        structures = self.structures.cpu().numpy()  # for the diagnostics, once an iteration
         s = self._stats
         types = [t.type for t in self.train_tasks]
         out.update({
@@ -406,17 +412,21 @@ class ModularPEARL(PEARL):
             "anneal_accept_worse": s.worse_accepted / s.worse if s.worse else math.nan,
             "anneal_improving": s.improving / s.proposals if s.proposals else math.nan,
             "anneal_structures_changed": float((self.structures != before).any(dim=1).float().mean()),
-            "anneal_structure_type_mi": structure_type_mutual_information(types, self.structures.numpy()),
-            "anneal_structure_type_mi_chance": chance_mutual_information(types, self.structures.numpy(), seed=it),
+            "anneal_structure_type_mi": structure_type_mutual_information(types, structures),
+            "anneal_structure_type_mi_chance": chance_mutual_information(types, structures, seed=it),
         })
         return out
 
-    def train_step(self, indices, batch, context):
+    def step_inputs(self, indices):
+        """PEARL's, plus the meta-batch's task indices and which entries are a task's first (which anneal)."""
+        return {**super().step_inputs(indices), "index": np.array(indices, np.int64),
+                "first": np.array([indices.index(i) == j for j, i in enumerate(indices)])}
+
+    def train_step(self, indices, inputs):
         cfg = self.cfg
-        rows = torch.from_numpy(encoder_input({k: v.numpy() for k, v in context.items()}, cfg.use_next_obs_in_context))
+        batch, context, index, first = inputs["batch"], inputs["context"], inputs["index"], inputs["first"]
+        rows = encoder_input(context, cfg.use_next_obs_in_context)
         log_p = self.agent.graph_encoder(rows)
-        index = torch.tensor(indices)
-        first = torch.tensor([indices.index(i) == j for j, i in enumerate(indices)])
 
         def anneal(z: torch.Tensor) -> torch.Tensor:
             """Algorithm 1's annealing step on the tasks' persistent structures, with the step's z."""
@@ -461,7 +471,7 @@ class ModularPEARL(PEARL):
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         self.graph_opt.load_state_dict(state["graph_optimizer"])
-        self.structures = torch.as_tensor(state["structures"]).long().clone()
+        self.structures = torch.as_tensor(state["structures"]).long().to(self.device, copy=True)
         self.increases = np.asarray(getattr(state["increases"], "numpy", lambda: state["increases"])(), np.float64)
 
 

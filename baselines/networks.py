@@ -6,6 +6,10 @@ Initialisation follows rlkit (oyster ``rlkit/torch/networks.py``, ``pytorch_util
 hidden weights uniform in ±1/sqrt(size(0)) (rlkit's "fan-in" reads ``weight.size(0)``, which for
 ``nn.Linear`` is the number of outputs; kept as is), hidden biases 0.1, last layer weights and
 biases uniform in ±3e-3.
+
+The networks are built and initialised on the host from a CPU generator; the agents then move
+them to their device (:mod:`baselines.devices`), so a seed gives the same initial weights on every
+device. Whatever a forward pass makes (policy noise) is made on its input's device.
 """
 
 from __future__ import annotations
@@ -197,7 +201,7 @@ def tanh_gaussian(out: torch.Tensor, action_size: int, deterministic: bool, gene
     if deterministic:
         pre_tanh = mean
     else:
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         pre_tanh = mean + log_std.exp() * noise
     action = torch.tanh(pre_tanh)
     log_prob = None

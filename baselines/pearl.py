@@ -36,13 +36,15 @@ Deliberate deviations (speed and correctness; none changes the algorithm's mathe
   from replay-buffer context) is not computed.
 - ``precision="bf16"`` (not oyster's) autocasts network passes to bfloat16; losses, optimiser
   state and master weights stay float32.
+- ``device`` (not oyster's): the networks, optimisers, update, posteriors and action selection run
+  on the CPU or a CUDA device (:mod:`baselines.devices`); replay buffers stay in host memory and
+  each gradient step's batch, context and targets reach the device in one copy.
 - The recurrent encoder and sparse rewards of oyster are not implemented (``recurrent`` and
   ``sparse_rewards`` do not exist here).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from dataclasses import dataclass, fields
@@ -52,7 +54,7 @@ import numpy as np
 import torch
 
 import mtbench
-from baselines import sampler
+from baselines import devices, sampler
 from baselines.buffers import MultiTaskReplayBuffer
 from baselines.runner import AgentPlugin
 from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian, product_of_gaussians
@@ -132,7 +134,14 @@ class PEARLConfig:
     reward_mode: str = "original"
     """The env's reward mode ('original' or 'balanced')."""
     precision: str = "fp32"
-    """'fp32' (numerically PEARL) or 'bf16' (autocast network passes to bfloat16)."""
+    """'fp32' (numerically PEARL) or 'bf16' (autocast network passes to bfloat16, on the CPU or CUDA)."""
+    device: str = "auto"
+    """Where the networks, their update, posteriors and action selection run: 'auto' (CUDA when torch sees a
+    CUDA device, else the CPU), 'cpu', 'cuda' or 'cuda:N'. Replay buffers stay in host memory. config.json
+    records what was asked and what was used (``devices``)."""
+    allow_tf32: bool = False
+    """Let CUDA run fp32 matmuls in TF32 (a 10-bit mantissa: faster on Ampere and later GPUs, no longer exact
+    fp32). False keeps fp32 exact on every device; True on a CPU device is an error."""
     num_threads: int = 2
     """torch threads for training (collection always uses one, so the physics threads get the cores)."""
     task_supervision_weight: float = 0.0
@@ -163,6 +172,7 @@ def check_config(cfg: PEARLConfig) -> None:
             raise ValueError(f"{name} must be a non-negative int, got {value!r}")
     if cfg.precision not in PRECISIONS:
         raise ValueError(f"precision {cfg.precision!r} is not one of {PRECISIONS}")
+    devices.check_device(cfg.device)
     if cfg.reward_mode not in mtbench.REWARD_MODES:
         raise ValueError(f"reward_mode {cfg.reward_mode!r} is not one of {mtbench.REWARD_MODES}")
     if cfg.embedding_mini_batch_size != cfg.embedding_batch_size:
@@ -354,10 +364,13 @@ def encoder_input_size(obs_dim: int, act_dim: int, cfg) -> int:
     return obs_dim + act_dim + 1 + (obs_dim if cfg.use_next_obs_in_context else 0)
 
 
-def encoder_input(transitions: dict[str, np.ndarray], use_next_obs: bool) -> np.ndarray:
-    """The encoder's (s, a, r[, s']) rows of some transitions, concatenated on the last axis."""
+def encoder_input(transitions: dict, use_next_obs: bool):
+    """The encoder's (s, a, r[, s']) rows of some transitions (numpy arrays or tensors), concatenated on the last axis."""
     parts = [transitions["obs"], transitions["actions"], transitions["rewards"]]
-    return np.concatenate(parts + ([transitions["next_obs"]] if use_next_obs else []), axis=-1)
+    parts += [transitions["next_obs"]] if use_next_obs else []
+    if isinstance(parts[0], torch.Tensor):
+        return torch.cat(parts, dim=-1)
+    return np.concatenate(parts, axis=-1)
 
 
 def same_length_groups(contexts: list[dict[str, np.ndarray]]) -> list[list[int]]:
@@ -368,9 +381,19 @@ def same_length_groups(contexts: list[dict[str, np.ndarray]]) -> list[list[int]]
     return list(groups.values())
 
 
+def stacked(contexts: list[dict[str, np.ndarray]], group: list[int]) -> dict[str, np.ndarray]:
+    """The contexts ``group`` (of equal length), each field stacked: (len(group), n, dim)."""
+    return {k: np.stack([contexts[i][k] for i in group]) for k in contexts[group[0]]}
+
+
+def _seed_of(seed: int, *key: int) -> int:
+    """A torch seed drawn from the run seed for one purpose (``key``), as numpy's SeedSequence spawns it."""
+    return int(np.random.SeedSequence(seed, spawn_key=key).generate_state(1)[0])
+
+
 def sample_z(mu: torch.Tensor, var: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """z = mu + sqrt(var)·eps (reparameterised, as ``Normal.rsample``)."""
-    return mu + var.sqrt() * torch.randn(mu.shape, generator=generator, dtype=mu.dtype)
+    return mu + var.sqrt() * torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
 
 
 # ----------------------------------------------------------------------------------------- losses
@@ -432,12 +455,6 @@ class Optimizers:
             o.load_state_dict(state[name])
 
 
-def _autocast(precision: str):
-    if precision == "bf16":
-        return torch.autocast("cpu", dtype=torch.bfloat16)
-    return contextlib.nullcontext()
-
-
 def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str, torch.Tensor],
            context: torch.Tensor, generator: torch.Generator, structures: torch.Tensor | None = None,
            task_features: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -450,7 +467,8 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
     """
     tasks, b, _ = batch["obs"].shape
     flat = {k: v.reshape(tasks * b, -1) for k, v in batch.items()}
-    with _autocast(cfg.precision):
+    device = batch["obs"].device
+    with devices.autocast(cfg.precision, device):
         mu, var = agent.encode(context)
     mu, var = mu.float(), var.float()
     z = sample_z(mu, var, generator) if agent.use_ib else mu
@@ -458,7 +476,7 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
         structures = structures(z.detach())
     z_rows = z.repeat_interleave(b, dim=0)
     z_fixed = z_rows.detach()
-    with _autocast(cfg.precision):
+    with devices.autocast(cfg.precision, device):
         new_actions, mean, log_std, log_pi, _ = agent.pi(flat["obs"], z_fixed, structures, generator=generator)
         q_pred = agent.q(flat["obs"], flat["actions"], z_rows, structures)
         v_pred = agent.v(flat["obs"], z_fixed, structures)
@@ -466,7 +484,7 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
             target_v = agent.target_v(flat["next_obs"], z_rows, structures)
 
     # Q and encoder: Bellman loss (+ KL for the encoder), then step.
-    kl = kl_to_unit_gaussian(mu, var) if agent.use_ib else torch.zeros(())
+    kl = kl_to_unit_gaussian(mu, var) if agent.use_ib else mu.new_zeros(())
     qf_loss = bellman_loss(q_pred.float(), flat["rewards"], flat["terminals"], target_v.float(),
                            cfg.reward_scale, cfg.discount)
     opt.qf.zero_grad(set_to_none=True)
@@ -481,7 +499,7 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
         opt.context.step()
 
     # V and policy, against min Q of the fresh actions under the updated Q (input gradients only).
-    with _autocast(cfg.precision):
+    with devices.autocast(cfg.precision, device):
         q_new = agent.q(flat["obs"], new_actions, z_fixed, structures, frozen=True)
     min_q_new = q_new.float().min(dim=0).values
     log_pi, mean, log_std = log_pi.float(), mean.float(), log_std.float()
@@ -508,6 +526,9 @@ class PEARL:
 
     def __init__(self, env_id: str, cfg: PEARLConfig, seed: int):
         self.env_id, self.cfg, self.seed = env_id, cfg, seed
+        self.device = devices.resolve_config(cfg)  # first: a machine without the device fails before any work
+        devices.set_fp32_matmul(self.device, cfg.allow_tf32)
+        self.to_device = devices.HostToDevice(self.device)
         env_kwargs = {"reward_mode": cfg.reward_mode}
         probe = gym.make(env_id, **env_kwargs)
         self.dist = probe.unwrapped.task_distribution
@@ -523,7 +544,9 @@ class PEARL:
         self.wide_vec = gym.make_vec(env_id, num_envs=max(cfg.num_tasks_sample, 16), **make_vec)
 
         self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
-        self.torch_gen = torch.Generator().manual_seed(int(np.random.SeedSequence(seed, spawn_key=(8,)).generate_state(1)[0]))
+        self.torch_gen = devices.generator(self.device, _seed_of(seed, 8))
+        # Initialised on the host from a CPU generator, then moved: a seed gives the same initial
+        # weights on every device.
         self.agent, self.opt = self.make_agent(torch.Generator().manual_seed(seed))
         n = len(self.train_tasks)
         self.replay = MultiTaskReplayBuffer(n, self.obs_dim, self.act_dim, cfg.replay_buffer_size)
@@ -532,14 +555,17 @@ class PEARL:
         self.grad_steps = 0
 
     def make_agent(self, generator: torch.Generator) -> tuple[PEARLAgent, Optimizers]:
+        """The networks, initialised from ``generator`` (CPU) and moved to the device, and their optimisers there."""
         agent = PEARLAgent(self.obs_dim, self.act_dim, self.cfg, generator)
         if self.cfg.task_supervision_weight > 0:
             agent.add_task_head(self.dist.num_task_features, generator)
+        agent.to(self.device)
         return agent, Optimizers.create(agent, self.cfg)
 
-    # The sampler's agent interface: a code is z.
+    # The sampler's agent interface: a code is z, a tensor on the device.
     def prior_codes(self, n: int) -> torch.Tensor:
-        mu, var = torch.zeros(n, self.cfg.latent_size), torch.ones(n, self.cfg.latent_size)
+        shape = (n, self.cfg.latent_size)
+        mu, var = torch.zeros(shape, device=self.device), torch.ones(shape, device=self.device)
         return sample_z(mu, var, self.torch_gen) if self.cfg.use_information_bottleneck else mu
 
     @torch.no_grad()
@@ -550,8 +576,8 @@ class PEARL:
         """
         out: list = [None] * len(contexts)
         for group in same_length_groups(contexts):
-            rows = np.stack([encoder_input(contexts[i], self.cfg.use_next_obs_in_context) for i in group])
-            mu, var = self.agent.encode(torch.as_tensor(rows, dtype=torch.float32))
+            rows = encoder_input(self.to_device(stacked(contexts, group)), self.cfg.use_next_obs_in_context)
+            mu, var = self.agent.encode(rows)
             z = sample_z(mu, var, self.torch_gen) if self.cfg.use_information_bottleneck else mu
             for i, row in zip(group, z):
                 out[i] = row
@@ -559,9 +585,10 @@ class PEARL:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, codes: torch.Tensor, deterministic: bool, structures=None) -> np.ndarray:
-        obs = torch.as_tensor(obs, dtype=torch.float32)
+        """Actions of every sub-env, for observations on the host and codes on the device."""
+        obs = self.to_device({"obs": np.asarray(obs, np.float32)})["obs"]
         action = self.agent.pi(obs, codes, structures, deterministic=deterministic, generator=self.torch_gen)[0]
-        return action.numpy().astype(np.float64)
+        return action.cpu().numpy().astype(np.float64)  # the env steps on the host
 
     # Collection.
     def _vec_seed(self) -> int:
@@ -612,35 +639,42 @@ class PEARL:
 
     # Training.
     def train_steps(self, n: int) -> dict[str, float]:
-        cfg = self.cfg
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):
-            indices = [int(i) for i in self.rng.integers(0, len(self.train_tasks), cfg.meta_batch)]
-            batch = {k: torch.from_numpy(v) for k, v in self.replay.sample(indices, cfg.batch_size, self.rng).items()}
-            stats = self.train_step(indices, batch, self.sample_context(indices))
-            for key, value in stats.items():
+            for key, value in self.gradient_step().items():
                 sums[key] = sums.get(key, 0.0) + value
             self.grad_steps += 1
-        means = {key: float(value) / n for key, value in sums.items()}
+        # The losses stay on the device through the iteration, then come to the host in one copy.
+        totals = torch.stack(list(sums.values())).tolist() if sums else []
+        means = {key: total / n for key, total in zip(sums, totals)}
         bad = [key for key, value in means.items() if not math.isfinite(value)]
         if bad:
             raise FloatingPointError(f"non-finite {bad} at gradient step {self.grad_steps}: {means}")
         return means
 
-    def sample_context(self, indices: list[int]) -> dict[str, torch.Tensor]:
-        """The encoder's context for a meta-batch: embedding_batch_size transitions per task."""
-        return {k: torch.from_numpy(v) for k, v in
-                self.enc_replay.sample(indices, self.cfg.embedding_batch_size, self.rng).items()}
+    def gradient_step(self) -> dict[str, torch.Tensor]:
+        """Draw a meta-batch of train tasks, gather what its step reads on the host, move it in one copy, step."""
+        indices = [int(i) for i in self.rng.integers(0, len(self.train_tasks), self.cfg.meta_batch)]
+        return self.train_step(indices, self.to_device(self.step_inputs(indices)))
 
-    def train_step(self, indices: list[int], batch: dict[str, torch.Tensor], context: dict[str, torch.Tensor],
-                   ) -> dict[str, torch.Tensor]:
-        """One gradient step on the meta-batch of train tasks ``indices`` (context: the encoder's transitions)."""
-        rows = torch.from_numpy(encoder_input({k: v.numpy() for k, v in context.items()},
-                                              self.cfg.use_next_obs_in_context))
-        targets = None
+    def step_inputs(self, indices: list[int]) -> dict:
+        """What a gradient step on the tasks ``indices`` reads, as host arrays: the RL batch and the
+        encoder's context (drawn from ``self.rng`` in that order), and the belief supervision's targets."""
+        inputs = {"batch": self.replay.sample(indices, self.cfg.batch_size, self.rng),
+                  "context": self.sample_context(indices)}
         if self.cfg.task_supervision_weight > 0:
-            targets = torch.from_numpy(np.stack([self.dist.task_features(self.train_tasks[i]) for i in indices]))
-        return update(self.agent, self.opt, self.cfg, batch, rows, self.torch_gen, task_features=targets)
+            inputs["task_features"] = np.stack([self.dist.task_features(self.train_tasks[i]) for i in indices])
+        return inputs
+
+    def sample_context(self, indices: list[int]) -> dict[str, np.ndarray]:
+        """The encoder's context for a meta-batch: embedding_batch_size transitions per task."""
+        return self.enc_replay.sample(indices, self.cfg.embedding_batch_size, self.rng)
+
+    def train_step(self, indices: list[int], inputs: dict) -> dict[str, torch.Tensor]:
+        """One gradient step on the meta-batch of train tasks ``indices``, given :meth:`step_inputs` on the device."""
+        rows = encoder_input(inputs["context"], self.cfg.use_next_obs_in_context)
+        return update(self.agent, self.opt, self.cfg, inputs["batch"], rows, self.torch_gen,
+                      task_features=inputs.get("task_features"))
 
     def iteration(self, it: int) -> dict[str, float]:
         """Collect (the initial pool first, at iteration 0) and train; returns timings and mean losses."""
@@ -667,7 +701,7 @@ class PEARL:
         train_rng, train_gen = self.rng, self.torch_gen
         seq = np.random.SeedSequence(self.seed, spawn_key=(9, iteration))
         self.rng = np.random.default_rng(seq)
-        self.torch_gen = torch.Generator().manual_seed(int(seq.generate_state(1)[0]))
+        self.torch_gen = devices.generator(self.device, int(seq.generate_state(1)[0]))
         try:
             return self._evaluate(cfg)
         finally:
@@ -708,19 +742,26 @@ class PEARL:
 
     # Checkpoints.
     def state_dict(self) -> dict:
+        """The whole state; the runner saves its tensors on the host, so any device can load it."""
         return {"agent": self.agent.state_dict(), "optimizers": self.opt.state_dict(),
                 "replay": self.replay.state_dict(), "enc_replay": self.enc_replay.state_dict(),
                 "rng": self.rng.bit_generator.state, "torch_gen": self.torch_gen.get_state(),
+                "torch_gen_device": self.torch_gen.device.type,
                 "env_steps": self.env_steps, "grad_steps": self.grad_steps}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore a checkpoint made on any device: host tensors are copied onto this run's device by
+        ``load_state_dict`` (optimiser state included); a generator saved on another kind of device
+        is reseeded from (seed, gradient steps) instead (:func:`devices.restore_generator`)."""
         self.agent.load_state_dict(state["agent"])
         self.opt.load_state_dict(state["optimizers"])
         self.replay.load_state_dict(state["replay"])
         self.enc_replay.load_state_dict(state["enc_replay"])
         self.rng.bit_generator.state = state["rng"]
-        self.torch_gen.set_state(state["torch_gen"])
         self.env_steps, self.grad_steps = int(state["env_steps"]), int(state["grad_steps"])
+        # Checkpoints from before devices existed were all made on the CPU.
+        devices.restore_generator(self.torch_gen, state["torch_gen"], state.get("torch_gen_device", "cpu"),
+                                  reseed=_seed_of(self.seed, 11, self.grad_steps))
 
     def close(self) -> None:
         self.collect_vec.close()
