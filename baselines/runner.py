@@ -7,7 +7,10 @@ of the test tasks that the normalised score uses) and ``checkpoints/last.pt``.
 
 Checkpoints are written after an iteration's rows, atomically (a temporary file, fsync, then
 ``os.replace``), and hold the algorithm's whole state: networks, optimisers, replay buffers, RNG
-states and counters, as tensors and plain values (``torch.load(weights_only=True)`` reads them).
+states and counters, as host tensors and plain values (``torch.load(weights_only=True,
+map_location="cpu")`` reads them on any machine, and the algorithm copies them onto its device), so
+a run checkpointed on a GPU resumes on a CPU and the other way round (``resume(..., device=...)``;
+``config.json``'s ``devices`` lists each device a run ran on, from which iteration).
 ``resume`` loads the last checkpoint, drops any rows written after it (an iteration that was
 interrupted between its rows and its checkpoint) and carries on, so a run killed at any point
 ends with the same ``progress.csv`` as one that never stopped (wall-time columns aside).
@@ -38,6 +41,7 @@ import numpy as np
 import torch
 
 import mtbench
+from baselines import devices
 from mtbench.rollout import episode_return, random_policy
 
 CHECKPOINT = "checkpoints/last.pt"
@@ -62,9 +66,12 @@ def _atomic_write_bytes(path: Path, write: Callable[[object], None]) -> None:
 
 
 def _to_saveable(obj):
-    """numpy arrays to tensors, recursively, so weights_only loading accepts the checkpoint."""
+    """numpy arrays to tensors and device tensors to host ones, recursively, so weights_only loading
+    accepts the checkpoint and a machine without the run's device can read it."""
     if isinstance(obj, np.ndarray):
         return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, torch.Tensor):
+        return obj.cpu()  # the checkpoint's device-to-host copy (none on the CPU)
     if isinstance(obj, dict):
         return {k: _to_saveable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -81,7 +88,7 @@ def load_checkpoint(run_dir: Path) -> dict | None:
     if not path.exists():
         return None
     try:
-        state = torch.load(path, weights_only=True)
+        state = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as error:  # a truncated or foreign file: say so, do not guess
         raise RunError(f"checkpoint {path} is corrupt or unreadable ({type(error).__name__}: {error}); "
                        f"delete it to restart the run from scratch") from error
@@ -226,16 +233,41 @@ def _summary(records: list[dict], types: dict[str, tuple[str, ...]], refs: dict 
     return row
 
 
+def _device_used(cfg) -> str | None:
+    """The device a config's ``device`` field gives on this machine (a clear error if it has none such);
+    None for a config without the field."""
+    return None if getattr(cfg, "device", None) is None else str(devices.resolve_config(cfg))
+
+
+def _record_device(run_dir: Path, cfg, start: int, used: str | None) -> None:
+    """Append to config.json's ``devices`` when a resumed run goes on on another device than it last ran on.
+
+    A run folder made before devices existed ran on the CPU; it is left as it is while it stays there.
+    """
+    if used is None:
+        return
+    path = run_dir / "config.json"
+    config = json.loads(path.read_text())
+    history = config.get("devices", [{"from_iteration": 0, "asked": "cpu", "used": "cpu"}])
+    if history[-1]["used"] == used:
+        return
+    config["devices"] = history + [{"from_iteration": start, "asked": cfg.device, "used": used}]
+    _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
+
+
 def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str | Path, resume: bool = False,
           stat_names: list[str], progress_bar: bool = True) -> Path:
     """Train ``algorithm_cls`` into run folder ``out`` (new), or continue it (``resume``)."""
     run_dir = Path(out)
+    used = _device_used(cfg)  # before anything is written: no CUDA device is an error, not a half-made folder
     if not resume:
         if (run_dir / "config.json").exists():
             raise RunError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
         run_dir.mkdir(parents=True, exist_ok=True)
         config = {"algo": algorithm_cls.name, "env": env_id, "seed": seed, "preset": preset,
                   "config": dataclasses.asdict(cfg), "versions": _versions(), "git_commit": _git_commit()}
+        if used is not None:
+            config["devices"] = [{"from_iteration": 0, "asked": cfg.device, "used": used}]
         (run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
     torch.manual_seed(seed)
     algo = algorithm_cls(env_id, cfg, seed)
@@ -255,6 +287,8 @@ def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str |
                 raise RunError(f"checkpoint of {state['algorithm']!r}, not {algorithm_cls.name!r}")
             algo.load_state_dict(state["state"])
             start, elapsed = int(state["iteration"]) + 1, float(state["time_total_s"])
+        if resume:
+            _record_device(run_dir, cfg, start, used)
         run.truncate_to(start - 1)
         _loop(algo, cfg, run, start, elapsed, refs, progress_bar)
     finally:
@@ -359,8 +393,9 @@ class AgentPlugin:
         return train(self.algorithm, cfg, env_id=env_id, seed=seed, preset=preset, out=out,
                      stat_names=list(self.stat_names))
 
-    def config_of(self, run_dir) -> tuple[dict, object]:
-        """A run folder's config.json and its config object, checked against this agent."""
+    def config_of(self, run_dir, device: str | None = None) -> tuple[dict, object]:
+        """A run folder's config.json and its config object, checked against this agent; ``device``
+        replaces the config's for this use only (evaluating a GPU run on a CPU)."""
         config = read_config(run_dir)
         if config["algo"] != self.name:
             raise RunError(f"{run_dir} is a {config['algo']!r} run, not {self.name!r}")
@@ -368,30 +403,40 @@ class AgentPlugin:
         unknown = sorted(set(config["config"]) - known)
         if unknown:
             raise RunError(f"{run_dir}/config.json has fields this version does not know: {unknown}")
-        return config, self.config_class(**config["config"])
+        values = {**config["config"], **({} if device is None else {"device": device})}
+        return config, self.config_class(**values)
 
-    def resume(self, run_dir: str | Path, num_iterations: int | None = None) -> Path:
-        """Continue a run from its last checkpoint, optionally extended to ``num_iterations``.
+    def resume(self, run_dir: str | Path, num_iterations: int | None = None, device: str | None = None) -> Path:
+        """Continue a run from its last checkpoint, optionally extended to ``num_iterations``, optionally
+        on another ``device`` (which the config then asks for; ``devices`` in config.json records the change).
 
         Extending changes nothing else: with evaluation and training randomness independent, a
         run extended from 60 to 120 iterations is the run that was asked for 120 from the start.
         """
         config, cfg = self.config_of(run_dir)
+        changed = False
         if num_iterations is not None and num_iterations != cfg.num_iterations:
             if num_iterations < cfg.num_iterations:
                 raise RunError(f"a run can be extended, not shortened: it has num_iterations "
                                f"{cfg.num_iterations}, asked for {num_iterations}")
             config.setdefault("extended", []).append({"from": cfg.num_iterations, "to": num_iterations})
             config["config"]["num_iterations"] = num_iterations
-            cfg = self.config_class(**config["config"])
+            changed = True
+        if device is not None and device != config["config"].get("device"):
+            config["config"]["device"] = device
+            changed = True
+        if changed:
+            cfg = self.config_class(**config["config"])  # checks the new values before anything is written
+            _device_used(cfg)
             path = Path(run_dir) / "config.json"
             _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
         return train(self.algorithm, cfg, env_id=config["env"], seed=config["seed"], preset=config["preset"],
                      out=run_dir, resume=True, stat_names=list(self.stat_names))
 
-    def load(self, run_dir: str | Path):
-        """The run's algorithm restored from its last checkpoint, and that checkpoint's iteration."""
-        config, cfg = self.config_of(run_dir)
+    def load(self, run_dir: str | Path, device: str | None = None):
+        """The run's algorithm restored from its last checkpoint (on ``device``, default the config's),
+        and that checkpoint's iteration."""
+        config, cfg = self.config_of(run_dir, device)
         state = load_checkpoint(Path(run_dir))
         if state is None:
             raise RunError(f"{run_dir} has no checkpoint (its small files alone cannot be replayed)")
@@ -399,6 +444,6 @@ class AgentPlugin:
         algo.load_state_dict(state["state"])
         return algo, int(state["iteration"])
 
-    def evaluate(self, run_dir: str | Path) -> list[dict]:
-        _, cfg = self.config_of(run_dir)
+    def evaluate(self, run_dir: str | Path, device: str | None = None) -> list[dict]:
+        _, cfg = self.config_of(run_dir, device)
         return evaluate_run(self.algorithm, cfg, run_dir)

@@ -3,7 +3,9 @@
 ``mtbench train`` and ``mtbench eval`` find agents through the ``mtbench.agents`` entry-point
 group (``baselines`` registers ``pearl``), so this package never imports an agent's code until
 asked, and never imports torch itself. An agent entry point is an object with
-``train(env_id, preset, seed, out, overrides)``, ``resume(run_dir)`` and ``evaluate(run_dir)``.
+``train(env_id, preset, seed, out, overrides)``, ``resume(run_dir)`` and ``evaluate(run_dir)``;
+``resume`` may take ``num_iterations`` (extend the run) and a keyword ``device``, ``evaluate`` a
+keyword ``device`` (they are passed only when asked for).
 """
 
 from __future__ import annotations
@@ -116,16 +118,12 @@ def _train(args: argparse.Namespace) -> int:
         if args.algo or args.env or args.out:
             raise ValueError("--resume DIR takes no ALGO, --env or --out: the run's config.json has them")
         overrides = _overrides(args.set)
-        if set(overrides) - {"num_iterations"}:
-            raise ValueError(f"--resume takes only --set num_iterations=N (to extend the run), got {sorted(overrides)}")
-        extend = None
-        if "num_iterations" in overrides:
-            try:
-                extend = int(overrides["num_iterations"])
-            except ValueError:
-                raise ValueError(f"--set num_iterations={overrides['num_iterations']}: expected int") from None
-        agent = load_agent(_run_algo(args.resume))
-        agent.resume(args.resume, extend) if extend is not None else agent.resume(args.resume)
+        if set(overrides) - {"num_iterations", "device"}:
+            raise ValueError(f"--resume takes only --set num_iterations=N (to extend the run) and --set device=D "
+                             f"(to go on on another device), got {sorted(overrides)}")
+        extend = [_int("num_iterations", overrides["num_iterations"])] if "num_iterations" in overrides else []
+        kwargs = {"device": overrides["device"]} if "device" in overrides else {}
+        load_agent(_run_algo(args.resume)).resume(args.resume, *extend, **kwargs)
         return 0
     missing = [flag for flag, value in (("ALGO", args.algo), ("--env", args.env), ("--out", args.out)) if not value]
     if missing:
@@ -136,8 +134,18 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int(name: str, text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"--set {name}={text}: expected int") from None
+
+
 def _eval(args: argparse.Namespace) -> int:
-    records = load_agent(_run_algo(args.run_dir)).evaluate(args.run_dir)
+    overrides = _overrides(args.set)
+    if set(overrides) - {"device"}:
+        raise ValueError(f"eval takes only --set device=D (to evaluate on another device), got {sorted(overrides)}")
+    records = load_agent(_run_algo(args.run_dir)).evaluate(args.run_dir, **overrides)
     rows = {}
     for r in records:
         rows.setdefault((r["split"], r["task_type"]), []).append(r["final_return"])
@@ -182,10 +190,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="the run folder to create")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field (repeatable)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint "
-                   "(with --set num_iterations=N: extend it to N iterations)")
+                   "(with --set num_iterations=N: extend it to N iterations; --set device=D: on device D)")
     p.set_defaults(run=_train)
     p = sub.add_parser("eval", help="evaluate a run's last checkpoint with the meta-test protocol")
     p.add_argument("run_dir", metavar="DIR", help="a run folder")
+    p.add_argument("--set", action="append", metavar="device=D", help="evaluate on device D (cpu, cuda, cuda:N)")
     p.set_defaults(run=_eval)
     p = sub.add_parser("report", help="figures and tables from run folders")
     p.add_argument("run_dirs", nargs="+", metavar="DIR", help="run folders, or folders holding them")

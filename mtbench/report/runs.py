@@ -192,8 +192,8 @@ def load_runs(paths: list[str | Path]) -> list[RunData]:
     return sorted(runs, key=lambda r: (r.setting, r.label, r.seed, str(r.path)))
 
 
-# Config fields that do not change what is learned.
-NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent"}
+# Config fields that do not change what is learned (the device changes the rounding, as the thread count does).
+NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent", "device"}
 
 
 def _name_variants(runs: list[RunData]) -> None:
