@@ -83,9 +83,8 @@ def test_a_gradient_step_trains_the_sac_networks_on_the_meta_batchs_features():
     try:
         algo.iteration(0)
         indices = [0, 3, 3]
-        context = algo.sample_context(indices)
-        assert torch.equal(context, torch.from_numpy(np.stack([algo.dist.task_features(algo.train_tasks[i])
-                                                                for i in indices])))
+        context = algo.sample_context(indices)  # on the host, as the replay batch; both reach the device in one copy
+        assert np.array_equal(context, np.stack([algo.dist.task_features(algo.train_tasks[i]) for i in indices]))
         before = {k: v.clone() for k, v in algo.agent.state_dict().items()}
         stats = algo.train_steps(2)
         assert set(stats) == set(known_task_sac.STAT_NAMES) and all(np.isfinite(list(stats.values())))

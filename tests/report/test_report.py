@@ -134,6 +134,14 @@ def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):
     assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
 
 
+def test_runs_on_different_devices_are_seeds_of_one_agent(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "gpu", seed=0, config={"device": "cuda"})
+    write_run(root, "cpu", seed=1, config={"device": "cpu"})
+    write_run(root, "old", seed=2)  # made before the field existed
+    assert sorted(r.label for r in load_runs([root])) == ["pearl"] * 3
+
+
 def test_truncated_and_corrupt_runs_are_skipped_with_a_warning_naming_them(runs, tmp_path):
     (runs / "pearl-s1" / "config.json").write_text("{")
     (runs / "pearl-s2" / "progress.csv").unlink()
