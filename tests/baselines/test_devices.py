@@ -59,6 +59,7 @@ class DeviceRecorder(TorchFunctionMode):
     from such results only). Host data becomes a tensor only inside ``HostToDevice``. A generator must
     be one of ``generators`` (those ``devices.generator`` made) and on ``device``. Calls from inside
     torch's optimisers are theirs, not the agents' (non-fused Adam keeps its step count on the CPU).
+    ``torch.from_numpy`` never reaches a function mode, so it is wrapped while recording.
     """
 
     def __init__(self, device: torch.device, generators: list):
@@ -94,12 +95,26 @@ class DeviceRecorder(TorchFunctionMode):
             elif g.device != self.device:
                 found.append(f"{name} drew from a generator on {g.device}, the agent's device is {self.device}")
         if found:
-            origin = _origin()
+            origin = _origin(sys._getframe(1))
             if origin is not None:
                 self.problems += [f"{origin}: {what}" for what in found]
         return out
 
+    def __enter__(self):
+        real = self._real_from_numpy = torch.from_numpy
+
+        def from_numpy(array):
+            origin = _origin(sys._getframe(1))
+            if origin is not None:
+                self.problems.append(f"{origin}: torch.from_numpy made host data a tensor outside HostToDevice "
+                                     f"(it stays on the host)")
+            return real(array)
+
+        torch.from_numpy = from_numpy
+        return super().__enter__()
+
     def __exit__(self, kind, error, traceback):
+        torch.from_numpy = self._real_from_numpy
         super().__exit__(kind, error, traceback)
         if error is not None and self.problems:  # torch refused a misplaced tensor: say what was recorded first
             raise AssertionError(self._report() + f"\nthen: {kind.__name__}: {error}") from error
@@ -113,9 +128,10 @@ class DeviceRecorder(TorchFunctionMode):
         assert not self.problems, self._report()
 
 
-def _origin() -> str | None:
-    """The agent code's line that made the current torch call; None inside HostToDevice or torch's optimisers."""
-    frame, origin = sys._getframe(2), None
+def _origin(frame) -> str | None:
+    """The agent code's line that made the torch call ``frame`` is in (its first frame outside torch and
+    this file); None inside HostToDevice or torch's optimisers."""
+    origin = None
     while frame is not None:
         code = frame.f_code
         if code is devices.HostToDevice.__call__.__code__ or code.co_filename.startswith(_OPTIM_DIR):
