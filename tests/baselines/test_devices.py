@@ -294,7 +294,7 @@ def test_host_to_device_is_one_copy_of_every_array_and_none_on_the_cpu(device: s
     for _ in range(3):  # the pinned buffers alternate on CUDA
         with CountCopies():
             moved = to_device(tree)
-    assert CountCopies.copies == 3
+    assert CountCopies.copies == 3, f"{CountCopies.copies} copies for 3 calls"
     assert moved["batch"]["obs"].device.type == torch.device(device).type and moved["batch"]["obs"].shape == (2, 3, 5)
     assert moved["index"].dtype == torch.int64 and moved["first"].dtype == torch.bool
     if device != "meta":
@@ -339,6 +339,8 @@ def test_device_field_forms_and_clear_errors():
             assert f"torch sees {count} CUDA device(s)" in str(error)
         else:
             raise AssertionError("a CUDA index past the last device was accepted")
+        make("pearl", "cuda", allow_tf32="true").close()  # TF32 is a CUDA matmul setting: accepted there
+        devices.set_fp32_matmul(torch.device("cuda"), False)
 
 
 def test_a_generator_saved_on_another_device_type_is_reseeded():
