@@ -365,7 +365,7 @@ def encoder_input_size(obs_dim: int, act_dim: int, cfg) -> int:
 
 
 def encoder_input(transitions: dict, use_next_obs: bool):
-    """The encoder's (s, a, r[, s']) rows of some transitions (numpy arrays or tensors), concatenated on the last axis."""
+    """The encoder's (s, a, r[, s']) rows of some transitions (arrays or tensors), concatenated on the last axis."""
     parts = [transitions["obs"], transitions["actions"], transitions["rewards"]]
     parts += [transitions["next_obs"]] if use_next_obs else []
     if isinstance(parts[0], torch.Tensor):

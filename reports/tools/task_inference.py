@@ -152,7 +152,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     config = runner.read_config(args.run_dir)
-    algo, iteration = load_agent(config["algo"]).load(args.run_dir)
+    algo, iteration = load_agent(config["algo"]).load(args.run_dir, device="cpu")  # it feeds the agent host tensors
     cfg = algo.cfg
     torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
