@@ -67,14 +67,15 @@ def set_fp32_matmul(device: torch.device, allow_tf32: bool) -> None:
 
     Process-wide (torch has no per-module switch); set explicitly, so TF32 turned on elsewhere in
     the process does not leak into an fp32 run. On the CPU there is nothing to set.
+
+    Through the legacy setter on every torch: on torch >= 2.9 it sets both the legacy flag and the
+    new ``fp32_precision`` ("tf32" or "ieee") of CUDA matmuls, while setting ``fp32_precision``
+    alone would leave the two disagreeing, and reading ``allow_tf32`` or
+    ``torch.get_float32_matmul_precision()`` then raises ("mix of the legacy and new APIs").
     """
     if device.type != "cuda":
         return
-    matmul = torch.backends.cuda.matmul
-    if hasattr(matmul, "fp32_precision"):  # torch >= 2.9; allow_tf32 is its older spelling
-        matmul.fp32_precision = "tf32" if allow_tf32 else "ieee"
-    else:
-        matmul.allow_tf32 = allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = bool(allow_tf32)
 
 
 def generator(device: torch.device, seed: int) -> torch.Generator:
@@ -170,7 +171,9 @@ class HostToDevice:
 
     def __call__(self, tree: dict) -> dict:
         if self.device.type == "cpu":
-            return _nest((path, torch.from_numpy(np.ascontiguousarray(array))) for path, array in _leaves(tree))
+            # reshape: ascontiguousarray makes a 0-d array 1-d, the CUDA path keeps its shape (a view, no copy)
+            return _nest((path, torch.from_numpy(np.ascontiguousarray(array).reshape(array.shape)))
+                         for path, array in _leaves(tree))
         fields, size = layout(tree)
         slot, self._next = self._next, 1 - self._next
         if self._done[slot] is not None:
@@ -181,7 +184,7 @@ class HostToDevice:
                                                         pin_memory=self._pin)
         pack(tree, staging.numpy())
         on_device = staging[:size].to(self.device, non_blocking=self._pin)  # the one host-to-device copy
-        if self._pin:
+        if self._pin:  # on the device's stream, which the copy went on, even where another device is current
             self._done[slot] = torch.cuda.Event()
-            self._done[slot].record()
+            self._done[slot].record(torch.cuda.current_stream(self.device))
         return unpack(on_device, fields)

@@ -16,12 +16,16 @@ It prints one table (and a line per check on stderr as it goes):
    the same killed run resumed on the CPU, which must keep the rows before the kill and go on;
    and a CPU run resumed on CUDA. These runs use torch's deterministic algorithms (with
    ``CUBLAS_WORKSPACE_CONFIG=:4096:8``), without which CUDA's atomic adds (the backward of an
-   indexing op) make two runs of one seed differ in the last bits.
+   indexing op) make two runs of one seed differ in the last bits. A subprocess that ends by
+   itself, or writes no two rows in 90 s, is a FAIL with its log's last lines.
 3. Gradient steps per second of each agent at the ``paper`` preset's sizes on
    ``mtbench/WheelDirGoal-v0``, host sampling and the copy included: CPU fp32 (with the preset's
-   two threads and with every core), CUDA fp32 and CUDA bf16, in this one process.
+   two threads and with every core this process may use), CUDA fp32 and CUDA bf16, in this one
+   process.
 4. One ``paper`` PEARL iteration on ``mtbench/WheelDirGoal-v0`` on CUDA, split into collection,
-   training and evaluation, and what 500 iterations take.
+   training, evaluation and the checkpoint (one timed, scaled by size), and what 500 iterations take.
+
+Nothing renders: ``MUJOCO_GL`` is ``disable`` unless set, so ``import mujoco`` needs no GL library.
 
 Without a CUDA device it says so and exits 0. It exits 1 if a check failed. About 5 minutes on an
 H100 machine (the budget is 8).
@@ -47,7 +51,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # before CUDA starts: deterministic cuBLAS in section 2
-os.environ.setdefault("MUJOCO_GL", "egl")
+# Nothing here renders: with MuJoCo's GL off, ``import mujoco`` loads no PyOpenGL or libEGL, which bare CUDA
+# containers often lack (mtbench's own default of egl applies only where MUJOCO_GL is unset).
+os.environ.setdefault("MUJOCO_GL", "disable")
 
 import torch  # noqa: E402
 
@@ -64,6 +70,11 @@ rows: list[tuple[str, str, str, str]] = []  # (section, check, result, detail)
 def report(section: str, check: str, result: str, detail: str = "") -> None:
     rows.append((section, check, result, detail))
     print(f"[{section}] {check}: {result} {detail}", file=sys.stderr, flush=True)
+
+
+def _first_line(error: BaseException) -> str:
+    """``Type: first line of the message`` (an empty message included), at most 200 characters of it."""
+    return f"{type(error).__name__}: {(str(error).splitlines() or [''])[0][:200]}"
 
 
 def table() -> str:
@@ -88,14 +99,23 @@ def preflight() -> None:
     try:
         import gymnasium  # noqa: F401
         import mujoco
-    except ImportError as error:
-        print(f"gpu_check: {error.name} is missing: pip install mujoco==3.3.0 'gymnasium>=1.4,<1.5'")
+    except Exception as error:  # missing, or failing at import (a GL backend MUJOCO_GL names that is not there)
+        print(f"gpu_check: importing gymnasium and mujoco failed: {type(error).__name__}: {error} "
+              f"(pip install mujoco==3.3.0 'gymnasium>=1.4,<1.5'; MUJOCO_GL={os.environ.get('MUJOCO_GL')})")
         sys.exit(1)
     if mujoco.__version__ != "3.3.0":
         print(f"gpu_check: warning: mujoco {mujoco.__version__}, mtbench's envs are built for 3.3.0", file=sys.stderr)
     name = torch.cuda.get_device_name()
     print(f"gpu_check: {name}, torch {torch.__version__} (CUDA {torch.version.cuda}), mujoco {mujoco.__version__}, "
-          f"{os.cpu_count()} CPU cores", file=sys.stderr)
+          f"{_cores()} CPU cores for this process", file=sys.stderr)
+
+
+def _cores() -> int:
+    """The CPUs this process may run on (the container's, not the host's that os.cpu_count() gives)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
 
 
 # ----------------------------------------------------------------------------------- 1. placement
@@ -145,26 +165,47 @@ def _difference(a: list[dict], b: list[dict]) -> str:
     return "identical" if where is None else f"first differs at {where}, max |difference| {worst:.3g}"
 
 
-def _killed_run(agent: str, out: Path, iterations: int, kill_after: int) -> str:
-    """A CUDA smoke run in a subprocess, SIGKILLed once ``kill_after`` progress rows are written."""
+KILL_DEADLINE_S = 90  # a smoke run writes its first rows in seconds; a hung one must not eat the 8-minute budget
+
+
+def _log_tail(log: Path, lines: int = 5) -> str:
+    try:
+        tail = log.read_text(errors="replace").strip().splitlines()[-lines:]
+    except OSError as error:
+        return f"(log unreadable: {error})"
+    return " / ".join(line.strip()[:200] for line in tail) or "(log empty)"
+
+
+def _killed_run(agent: str, out: Path, iterations: int, kill_after: int) -> tuple[bool, str]:
+    """A CUDA smoke run in a subprocess, SIGKILLed once ``kill_after`` progress rows are written.
+
+    (True, "killed") then; (False, why, with the log's last lines) if it ended by itself or had not
+    written the rows within KILL_DEADLINE_S (it is killed then), which leaves nothing to resume."""
     code = ("import sys, torch\n"
             f"sys.path.insert(0, {str(ROOT)!r})\n"
             "torch.use_deterministic_algorithms(True, warn_only=True)\n"
             f"from baselines import {MODULES[agent]} as m\n"
             f"m.plugin.train({ENV!r}, 'smoke', 0, {str(out)!r}, {{'num_iterations': '{iterations}', 'device': {DEVICE!r}}})\n")
-    log = open(out.parent / f"{out.name}.log", "w")
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=log, stderr=subprocess.STDOUT, cwd=out.parent)
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        progress = out / "progress.csv"
-        if progress.exists() and len(progress.read_text().splitlines()) > kill_after:
-            break
-        time.sleep(0.02)
-    if proc.poll() is not None:
-        return f"ended by itself (code {proc.returncode}) before the kill; log {out.name}.log"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    return "killed"
+    log_path = out.parent / f"{out.name}.log"
+    progress = out / "progress.csv"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=log, stderr=subprocess.STDOUT, cwd=out.parent)
+        deadline, written = time.time() + KILL_DEADLINE_S, False
+        while time.time() < deadline and proc.poll() is None:
+            if progress.exists() and len(progress.read_text().splitlines()) > kill_after:
+                written = True
+                break
+            time.sleep(0.02)
+        ended = proc.poll() is not None
+        if not ended:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    if ended:
+        return False, f"the subprocess ended by itself (code {proc.returncode}) before the kill; log: " \
+                      f"{_log_tail(log_path)}"
+    if not written:
+        return False, f"no {kill_after} progress rows in {KILL_DEADLINE_S} s, killed; log: {_log_tail(log_path)}"
+    return True, "killed"
 
 
 def resume_checks(work: Path) -> None:
@@ -178,7 +219,10 @@ def resume_checks(work: Path) -> None:
                     warnings.simplefilter("always")
                     reference = plugin.train(ENV, "smoke", 0, work / f"{agent}-reference", overrides)
                     killed = work / f"{agent}-killed"
-                    how = _killed_run(agent, killed, iterations, kill_after=2)
+                    was_killed, how = _killed_run(agent, killed, iterations, kill_after=2)
+                    if not was_killed:  # nothing to resume: the three checks of this agent are one FAIL
+                        report("resume", f"{agent}: cuda, killed, resumed on cuda", "FAIL", how)
+                        continue
                     on_cpu = work / f"{agent}-on-cpu"
                     shutil.copytree(killed, on_cpu)
                     plugin.resume(killed)
@@ -212,14 +256,14 @@ def resume_checks(work: Path) -> None:
                 report("resume", f"{agent}: cpu run resumed on cuda", "PASS" if ok else "FAIL",
                        f"devices {[(d['from_iteration'], d['used']) for d in config['devices']]}, {len(got)} rows")
             except Exception as error:
-                report("resume", agent, "FAIL", f"{type(error).__name__}: {str(error).splitlines()[0][:200]}")
+                report("resume", agent, "FAIL", _first_line(error))
     finally:
         torch.use_deterministic_algorithms(False)
 
 
 # --------------------------------------------------------------------------------------- 3. speed
 def _steps_per_second(algo, device: torch.device, min_seconds: float, min_steps: int) -> float:
-    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
     for _ in range(3):  # warm-up: kernels, caches, the pinned buffers
         algo.gradient_step()
     sync()
@@ -237,7 +281,7 @@ def speed() -> None:
 
     made = {"pearl": (pearl.PEARL, pearl.make_config), "modular-pearl": (modular_pearl.ModularPEARL, modular_pearl.make_config),
             "known-task-sac": (known_task_sac.KnownTaskSAC, known_task_sac.make_config)}
-    cores = os.cpu_count() or 1
+    cores = _cores()
     settings = [("cpu fp32, 2 threads", "cpu", "fp32", 2)]  # the preset's num_threads
     settings += [(f"cpu fp32, {cores} threads", "cpu", "fp32", cores)] if cores > 2 else []
     settings += [("cuda fp32", DEVICE, "fp32", 2), ("cuda bf16", DEVICE, "bf16", 2)]
@@ -263,12 +307,24 @@ def speed() -> None:
 
 
 # ------------------------------------------------------------------------------- 4. paper iteration
+def _buffer_bytes(algo) -> int:
+    """The bytes of the replay buffers' stored transitions, as a checkpoint holds them."""
+    return sum(array[:b.size].nbytes for replay in (algo.replay, algo.enc_replay) for b in replay.buffers
+               for array in b.data.values())
+
+
 def paper_iteration() -> None:
     """A paper PEARL iteration on CUDA, timed in parts: the initial collection (measured at
     PAPER_INITIAL_STEPS per task and scaled to the preset's 2000), the collection of one iteration
-    (the preset's amounts), gradient steps (PAPER_TRAIN_STEPS, scaled to the preset's 4000) and one
-    evaluation (the preset's protocol)."""
-    from baselines import pearl
+    (the preset's amounts), gradient steps (PAPER_TRAIN_STEPS, scaled to the preset's 4000), one
+    evaluation (the preset's protocol) and one checkpoint.
+
+    The checkpoint (``runner.save_checkpoint`` of ``state_dict()``, as the runner writes it after
+    every iteration: the device-to-host copy, the whole replay buffers, fsync) grows with the
+    buffers, so one is timed and the run's are scaled by size: the networks' and optimisers' bytes
+    as measured, the buffers' as the paper preset fills them (its initial collection, then what one
+    iteration's collection adds, measured), at the measured bytes per second."""
+    from baselines import pearl, runner
 
     cfg = pearl.make_config(ENV, PRESET, {"device": DEVICE, "num_initial_steps": str(PAPER_INITIAL_STEPS)})
     paper = pearl.make_config(ENV, PRESET)
@@ -278,12 +334,14 @@ def paper_iteration() -> None:
         start = time.perf_counter()
         algo.initial_collection()
         initial = (time.perf_counter() - start) * paper.num_initial_steps / cfg.num_initial_steps
+        initial_bytes = _buffer_bytes(algo)
         collects = []
         for _ in range(2):
             start = time.perf_counter()
             algo.collect_iteration()
             collects.append(time.perf_counter() - start)
         collect = statistics.median(collects)
+        added_bytes = (_buffer_bytes(algo) - initial_bytes) / len(collects)
         torch.set_num_threads(cfg.num_threads)
         algo.train_steps(PAPER_TRAIN_STEPS // 10)  # warm-up
         start = time.perf_counter()
@@ -293,15 +351,30 @@ def paper_iteration() -> None:
         start = time.perf_counter()
         algo.evaluate(0)
         evaluate = time.perf_counter() - start
+        saved = Path.cwd() / "paper-checkpoint"  # the work folder: this machine's temporary directory
+        start = time.perf_counter()
+        runner.save_checkpoint(saved, {"algorithm": algo.name, "iteration": 0, "time_total_s": 0.0,
+                                       "state": algo.state_dict()})
+        save = time.perf_counter() - start
+        file_bytes = (saved / runner.CHECKPOINT).stat().st_size
+        fixed_bytes = max(file_bytes - _buffer_bytes(algo), 0)  # networks, optimisers, RNG states, pickling
+        shutil.rmtree(saved)
     finally:
         algo.close()
-    iteration = collect + train + evaluate / paper.eval_every
+    per_byte = save / file_bytes
+    paper_initial_bytes = initial_bytes * paper.num_initial_steps / cfg.num_initial_steps
+    sizes = [fixed_bytes + paper_initial_bytes + added_bytes * (it + 1) for it in range(paper.num_iterations)
+             if (it + 1) % paper.checkpoint_every == 0 or it == paper.num_iterations - 1]
+    checkpoints = per_byte * sum(sizes)
+    iteration = collect + train + evaluate / paper.eval_every + checkpoints / paper.num_iterations
     run = initial + paper.num_iterations * iteration
     report("paper iteration", f"PEARL on {ENV}, {DEVICE} fp32", "",
            f"collection {collect:.1f} s, training {train:.1f} s ({paper.num_train_steps_per_itr} steps, "
-           f"{1 / per_step:.0f}/s), evaluation {evaluate:.1f} s (every {paper.eval_every}): {iteration:.1f} s an "
-           f"iteration; initial collection {initial:.0f} s (scaled from {cfg.num_initial_steps} steps a task); "
-           f"{paper.num_iterations} iterations about {run / 3600:.1f} h")
+           f"{1 / per_step:.0f}/s), evaluation {evaluate:.1f} s (every {paper.eval_every}), checkpoint "
+           f"{save:.2f} s for {file_bytes / 1e6:.0f} MB measured, scaled by size to {sizes[0] / 1e6:.0f}-"
+           f"{sizes[-1] / 1e6:.0f} MB: {checkpoints / paper.num_iterations:.1f} s an iteration on average; "
+           f"{iteration:.1f} s an iteration; initial collection {initial:.0f} s (scaled from "
+           f"{cfg.num_initial_steps} steps a task); {paper.num_iterations} iterations about {run / 3600:.1f} h")
 
 
 def main() -> int:
@@ -314,7 +387,7 @@ def main() -> int:
             try:
                 part()
             except Exception as error:
-                report(name, "(section)", "FAIL", f"{type(error).__name__}: {str(error).splitlines()[0][:200]}")
+                report(name, "(section)", "FAIL", _first_line(error))
         os.chdir(ROOT)
     print(table())
     failed = sum(r[2] == "FAIL" for r in rows)

@@ -271,14 +271,15 @@ def test_collection_training_and_evaluation_keep_to_the_agents_device(device: st
 def test_host_to_device_is_one_copy_of_every_array_and_none_on_the_cpu(device: str = SHAPES):
     tree = {"batch": {"obs": np.arange(30, dtype=np.float32).reshape(2, 3, 5), "rewards": np.ones((2, 3, 1), np.float32)},
             "index": np.array([4, 0, 4], np.int64), "first": np.array([True, True, False]),
-            "empty": np.zeros((2, 0), np.float32)}
+            "empty": np.zeros((2, 0), np.float32), "scalar": np.array(2.5, np.float32)}
     fields, size = devices.layout(tree)
     assert all(offset % 64 == 0 for *_, offset in fields) and size >= sum(np.asarray(a).nbytes for a in tree["batch"].values())
     buffer = np.zeros(size, np.uint8)
     devices.pack(tree, buffer)
     back = devices.unpack(torch.from_numpy(buffer), fields)
-    for key in ("index", "first", "empty"):
+    for key in ("index", "first", "empty", "scalar"):
         assert np.array_equal(back[key].numpy(), tree[key]) and back[key].dtype == torch.from_numpy(tree[key]).dtype
+        assert back[key].shape == tree[key].shape
     for key, array in tree["batch"].items():
         assert np.array_equal(back["batch"][key].numpy(), array)
 
@@ -297,11 +298,14 @@ def test_host_to_device_is_one_copy_of_every_array_and_none_on_the_cpu(device: s
     assert CountCopies.copies == 3, f"{CountCopies.copies} copies for 3 calls"
     assert moved["batch"]["obs"].device.type == torch.device(device).type and moved["batch"]["obs"].shape == (2, 3, 5)
     assert moved["index"].dtype == torch.int64 and moved["first"].dtype == torch.bool
+    assert moved["scalar"].shape == () and moved["empty"].shape == (2, 0)  # shapes as they were, 0-d included
     if device != "meta":
         assert np.array_equal(moved["batch"]["obs"].cpu().numpy(), tree["batch"]["obs"])
         assert np.array_equal(moved["first"].cpu().numpy(), tree["first"])
     on_cpu = devices.HostToDevice(torch.device("cpu"))(tree)
     assert np.shares_memory(on_cpu["batch"]["obs"].numpy(), tree["batch"]["obs"]), "the CPU path copies nothing"
+    assert on_cpu["scalar"].shape == () and np.shares_memory(on_cpu["scalar"].numpy(), tree["scalar"])
+    assert on_cpu["empty"].shape == (2, 0)
 
 
 def test_device_field_forms_and_clear_errors():
@@ -341,6 +345,26 @@ def test_device_field_forms_and_clear_errors():
             raise AssertionError("a CUDA index past the last device was accepted")
         make("pearl", "cuda", allow_tf32="true").close()  # TF32 is a CUDA matmul setting: accepted there
         devices.set_fp32_matmul(torch.device("cuda"), False)
+
+
+def test_tf32_is_set_through_one_api_and_reads_back():
+    """set_fp32_matmul leaves torch's legacy and new TF32 flags agreeing (torch >= 2.9 raises on reading a
+    mix of them), whichever way they were set before; the flags need no GPU to be set or read."""
+    cuda, matmul = torch.device("cuda"), torch.backends.cuda.matmul
+    new_api = hasattr(matmul, "fp32_precision")
+    try:
+        for allow in (True, False):
+            if new_api:
+                matmul.fp32_precision = "ieee" if allow else "tf32"  # set the other way, with the new API
+            devices.set_fp32_matmul(cuda, allow)
+            assert matmul.allow_tf32 is allow
+            assert torch.get_float32_matmul_precision() in ("highest", "high", "medium")  # raises on a mix
+            if new_api:
+                assert matmul.fp32_precision == ("tf32" if allow else "ieee")
+    finally:
+        devices.set_fp32_matmul(cuda, False)
+    devices.set_fp32_matmul(torch.device("cpu"), True)  # nothing to set on the CPU
+    assert matmul.allow_tf32 is False
 
 
 def test_a_generator_saved_on_another_device_type_is_reseeded():
@@ -403,4 +427,5 @@ GPU_CHECKS = (test_gradient_steps_keep_every_tensor_on_the_agents_device,
               test_codes_and_modular_networks_are_made_on_the_agents_device,
               test_collection_training_and_evaluation_keep_to_the_agents_device,
               test_host_to_device_is_one_copy_of_every_array_and_none_on_the_cpu,
-              test_device_field_forms_and_clear_errors)
+              test_device_field_forms_and_clear_errors,
+              test_tf32_is_set_through_one_api_and_reads_back)
