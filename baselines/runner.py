@@ -395,11 +395,17 @@ class AgentPlugin:
 
     def config_of(self, run_dir, device: str | None = None) -> tuple[dict, object]:
         """A run folder's config.json and its config object, checked against this agent; ``device``
-        replaces the config's for this use only (evaluating a GPU run on a CPU)."""
+        replaces the config's for this use only (evaluating a GPU run on a CPU).
+
+        A config.json without ``device`` (a run made before the field existed) ran on the CPU and
+        reads as ``"cpu"``, not the field's default ``"auto"``: on a GPU machine ``auto`` would move
+        it to CUDA, with its generator reseeded, without anyone asking."""
         config = read_config(run_dir)
         if config["algo"] != self.name:
             raise RunError(f"{run_dir} is a {config['algo']!r} run, not {self.name!r}")
         known = {f.name for f in dataclasses.fields(self.config_class)}
+        if "device" in known:
+            config["config"].setdefault("device", "cpu")
         unknown = sorted(set(config["config"]) - known)
         if unknown:
             raise RunError(f"{run_dir}/config.json has fields this version does not know: {unknown}")

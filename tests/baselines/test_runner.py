@@ -216,3 +216,33 @@ def test_num_eval_tasks_evaluates_the_first_tasks_of_each_split():
         algo.close()
     with pytest.raises(ValueError, match="num_eval_tasks must be a non-negative int, got -1"):
         pearl.make_config("mtbench/PointDirGoal-v0", "smoke", {"num_eval_tasks": "-1"})
+
+
+def test_a_run_folder_without_the_device_field_resumes_on_the_cpu(tmp_path, monkeypatch):
+    """A run made before ``device`` existed (config.json without it, nor ``devices``) ran on the CPU: it
+    resumes, loads and evaluates with device "cpu", not the field's default "auto" (which on a GPU
+    machine would move it to CUDA with a reseeded generator), and config.json says so once rewritten."""
+    run = smoke(tmp_path / "run", iterations=2)
+    path = run / "config.json"
+    config = json.loads(path.read_text())
+    del config["config"]["device"], config["devices"]
+    path.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    asked = []
+    resolve_config = runner.devices.resolve_config
+
+    def spy(cfg):
+        asked.append(cfg.device)
+        return resolve_config(cfg)
+
+    monkeypatch.setattr(runner.devices, "resolve_config", spy)
+    assert pearl.plugin.config_of(run)[1].device == "cpu"
+    pearl.plugin.resume(run, num_iterations=3)
+    assert asked and set(asked) == {"cpu"}, asked
+    after = json.loads(path.read_text())
+    assert after["config"]["device"] == "cpu" and "devices" not in after  # still the CPU it always ran on
+    assert [r["iteration"] for r in rows(run)] == ["0", "1", "2"]
+    asked.clear()
+    algo, iteration = pearl.plugin.load(run)
+    algo.close()
+    pearl.plugin.evaluate(run)
+    assert iteration == 2 and set(asked) == {"cpu"}, asked
