@@ -70,7 +70,7 @@ import torch
 
 from baselines import devices, pearl
 from baselines.networks import ContextEncoder, GraphEncoder, GraphEnsemble, tanh_gaussian
-from baselines.pearl import PEARL, PEARLConfig, adam, encoder_input, encoder_input_size, product_of_gaussians
+from baselines.pearl import PEARL, PEARLConfig, adam, encoder_input, encoder_input_size
 from baselines.runner import AgentPlugin
 
 
@@ -177,10 +177,7 @@ class ModularPEARLAgent(torch.nn.Module):
         if self.encoder is None:
             empty = context.new_zeros(context.shape[0], 0)
             return empty, empty
-        mu, var = self.encoder(context)
-        if self.use_ib:
-            return product_of_gaussians(mu, var)
-        return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
+        return self.encoder.posterior(context, self.use_ib)
 
     @staticmethod
     def _groups(x: torch.Tensor, structures: torch.Tensor) -> torch.Tensor:

@@ -121,6 +121,14 @@ class ContextEncoder(nn.Module):
         params = self.net(context.reshape(tasks * n, -1))[0].reshape(tasks, n, -1)
         return params[..., :self.latent_size], F.softplus(params[..., self.latent_size:])
 
+    def posterior(self, context: torch.Tensor, information_bottleneck: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, var) of q(z|c), each (tasks, latent): the product of the factors; without the
+        bottleneck the mean of their means (oyster averages the encoder outputs) and var 0."""
+        mu, var = self(context)
+        if information_bottleneck:
+            return product_of_gaussians(mu, var)
+        return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
+
 
 # ----------------------------------------------------------------------- Modular PEARL's networks
 class GraphEnsemble(nn.Module):

@@ -57,7 +57,7 @@ import mtbench
 from baselines import devices, sampler
 from baselines.buffers import MultiTaskReplayBuffer
 from baselines.runner import AgentPlugin
-from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian, product_of_gaussians
+from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian
 
 
 # ----------------------------------------------------------------------------------------- config
@@ -337,15 +337,10 @@ class PEARLAgent(torch.nn.Module):
             self.task_head.bias.zero_()
 
     def encode(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size).
-
-        With the information bottleneck, the product of the per-transition Gaussians; without it,
-        z is the mean of the factors' means (oyster averages the encoder outputs) and var is 0.
-        """
-        mu, var = self.encoder(context)
-        if self.use_ib:
-            return product_of_gaussians(mu, var)
-        return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
+        """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size): the
+        product of the per-transition Gaussians, or without the information bottleneck the mean of
+        their means and var 0."""
+        return self.encoder.posterior(context, self.use_ib)
 
     def pi(self, obs, z, structures=None, deterministic=False, generator=None):
         return self.policy(torch.cat([obs, z], dim=1), deterministic=deterministic, generator=generator)
