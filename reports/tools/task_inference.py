@@ -26,6 +26,12 @@ contexts hold the goal at all: with the original reward (−‖p′ − g‖) th
 solution of the context's own transitions, given their next positions (the first two observation
 entries, as in the Point and Wheel families).
 
+Last, whether the contexts' goal is learnable at all by an encoder of the run's shape: a fresh
+product-of-Gaussians encoder and a linear read-out, trained *supervised* (squared error to the goal)
+on replay contexts of 80% of the 'goal' train tasks, scored on the other 20% against the constant
+guess. If least squares finds the goal and this does not, the goal is in the contexts only as a
+signal a network does not pick up from so few tasks (e.g. a reward gradient across a few cm).
+
 Reading it: if ``replay context`` scores high where ``online`` does not, training and meta-test
 contexts differ (exploration data, context size); if R² is high but the return low, z knows the
 task and the policy cannot use it; if R² is low everywhere, the encoder does not infer the task.
@@ -42,6 +48,7 @@ import numpy as np
 import torch
 
 from baselines import runner, sampler
+from baselines.networks import ContextEncoder
 from baselines.pearl import encoder_input, sample_z
 from mtbench.cli import load_agent
 
@@ -121,7 +128,7 @@ def goal_from_context(next_xy: np.ndarray, rewards: np.ndarray, iterations: int 
     return g
 
 
-def goal_report(algo, cfg, rng: np.random.Generator) -> None:
+def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 2000) -> None:
     tasks = [t for t in algo.train_tasks if "goal" in t.params][:60]
     if len(tasks) < 10:
         return
@@ -140,6 +147,45 @@ def goal_report(algo, cfg, rng: np.random.Generator) -> None:
         errors = [np.linalg.norm(goal_from_context(xy[i], r[i]) - goals[i]) for i in range(len(tasks))]
         print(f"- the goal solved from each context's own transitions (least squares on r = −‖p′ − g‖): error median "
               f"{np.median(errors):.3f} m, 75th percentile {np.percentile(errors, 75):.3f} m")
+    if supervised_steps == 0:
+        return
+    tasks = [t for t in algo.train_tasks if "goal" in t.params]
+    held_out, train, constant = supervised_goal_error(algo, cfg, tasks, rng, steps=supervised_steps)
+    print(f"- a fresh encoder of this shape trained supervised to output the goal ({supervised_steps} steps, "
+          f"{int(0.8 * len(tasks))} of {len(tasks)} 'goal' train tasks): squared error {train:.3f} on them, "
+          f"{held_out:.3f} on the others (the constant guess: {constant:.3f})")
+
+
+def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int = 2000,
+                          lr: float = 1e-3) -> tuple[float, float, float]:
+    """Held-out squared error of a fresh encoder (the run's shape) trained to output the goal from replay
+    contexts, supervised; returns (held-out MSE, train MSE, the constant guess's held-out MSE)."""
+    goals = torch.tensor(np.array([t.params["goal"] for t in tasks]), dtype=torch.float32)
+    indices = [t.index for t in tasks]
+    n_train = int(0.8 * len(tasks))
+
+    def contexts(rows: np.ndarray) -> torch.Tensor:
+        replay = algo.enc_replay.sample([indices[i] for i in rows], cfg.embedding_batch_size, rng)
+        return torch.as_tensor(np.stack([encoder_input({k: v[j] for k, v in replay.items()},
+                                                       cfg.use_next_obs_in_context) for j in range(len(rows))]))
+
+    generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    width = algo.agent.encoder.net.weights[0].shape[1]
+    encoder = ContextEncoder(width, (cfg.encoder_size,) * 3, cfg.latent_size, generator)
+    head = torch.nn.Linear(cfg.latent_size, goals.shape[1])
+    opt = torch.optim.Adam(list(encoder.parameters()) + list(head.parameters()), lr=lr)
+    for _ in range(steps):
+        rows = rng.choice(n_train, min(16, n_train))
+        loss = (head(encoder.posterior(contexts(rows), True)[0]) - goals[rows]).pow(2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        def error(rows):
+            return float((head(encoder.posterior(contexts(rows), True)[0]) - goals[rows]).pow(2).mean())
+        held_out, train = np.arange(n_train, len(tasks)), np.arange(n_train)
+        constant = float((goals[held_out] - goals[:n_train].mean(0)).pow(2).mean())
+        return error(held_out), error(train), constant
 
 
 def normalise(returns: list[float], refs: list[dict]) -> float:
@@ -150,6 +196,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--supervised-steps", type=int, default=2000,
+                        help="gradient steps of the supervised encoder check (0: skip it)")
     args = parser.parse_args()
     config = runner.read_config(args.run_dir)
     algo, iteration = load_agent(config["algo"]).load(args.run_dir, device="cpu")  # it feeds the agent host tensors
@@ -185,7 +233,7 @@ def main() -> None:
             for name, returns, m, v in rows:
                 info = ("", "") if m is None else (f"{float(v.mean()):.4f}", f"{loo_r2(m.numpy(), params):.2f}")
                 print(f"| {split} | {name} | {normalise(returns, refs):.3f} | {info[0]} | {info[1]} |")
-        goal_report(algo, cfg, rng)
+        goal_report(algo, cfg, rng, args.supervised_steps)
     finally:
         algo.close()
 

@@ -2,8 +2,12 @@
 
 import importlib.util
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
+import torch
+
+from mtbench.task import Task
 
 _PATH = Path(__file__).parents[2] / "reports" / "tools" / "task_inference.py"
 _spec = importlib.util.spec_from_file_location("task_inference", _PATH)
@@ -26,3 +30,23 @@ def test_r2_finds_a_linear_code_and_not_noise():
     assert task_inference.linear_r2(x, y) > 0.99
     assert task_inference.loo_r2(x, y) > 0.9
     assert task_inference.linear_r2(x, rng.normal(size=(60, 2))) < 0.1
+
+
+
+def test_supervised_goal_error_learns_goals_from_informative_contexts():
+    # Contexts spread over metres determine the goal: the supervised encoder must beat the constant guess.
+    rng = np.random.default_rng(0)
+    goals = rng.uniform(-2, 2, size=(60, 2))
+    tasks = [Task("goal", {"goal": [float(x), float(y)]}, index=i, split="train") for i, (x, y) in enumerate(goals)]
+
+    class Replay:
+        def sample(self, indices, n, rng):
+            xy = rng.uniform(-3, 3, size=(len(indices), n, 2)).astype(np.float32)
+            rewards = -np.linalg.norm(xy - goals[indices][:, None], axis=-1, keepdims=True).astype(np.float32)
+            return {"obs": xy, "actions": np.zeros((len(indices), n, 0), np.float32), "rewards": rewards}
+
+    encoder = SimpleNamespace(net=SimpleNamespace(weights=[torch.zeros(1, 3, 8)]))  # only its input width is read
+    algo = SimpleNamespace(enc_replay=Replay(), agent=SimpleNamespace(encoder=encoder))
+    cfg = SimpleNamespace(embedding_batch_size=16, encoder_size=32, latent_size=4, use_next_obs_in_context=False)
+    held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
+    assert held_out < 0.5 * constant, (held_out, constant)
