@@ -7,6 +7,9 @@ three methods: ``_apply_task(task)`` (choose the reward function, move markers),
 ``_reset_state() -> obs`` and ``_transition(action) -> (obs, reward, terminated, truncated, info)``.
 MuJoCo families get the last two half-written by :class:`mtbench.mujoco_env.MujocoEnv`.
 
+Two readouts serve recorded episodes (``mtbench.episodes``) and drawings of them: every family
+supplies ``body_pose()``, and a family whose tasks point somewhere overrides ``task_marks()``.
+
 Actions: the wrong shape, or any NaN or infinity, raises ValueError. A finite action outside the
 action space is clipped to it, and the clipped action is what the reward's control cost sees.
 """
@@ -153,3 +156,15 @@ class TaskEnv(gym.Env):
 
     def _transition(self, action: np.ndarray):
         raise NotImplementedError
+
+    def body_pose(self) -> dict[str, float]:
+        """Where the body is now, by name: ``"x"``, ``"y"`` (m, the world frame) where it moves in a plane,
+        ``"heading"`` (rad) where it faces a way in it, ``"z"`` where it moves in 3-D, and family-specific
+        entries (the Pusher's ``"block{i}_x"``); a planar runner has ``"x"`` alone. Reads state only."""
+        raise NotImplementedError
+
+    def task_marks(self) -> dict:
+        """The current task's reference points in :meth:`body_pose`'s frame, for drawing: ``"goal"``
+        (coordinates), ``"goal_radius"`` (success is within it of the goal), ``"direction"`` (rad in the
+        x-y plane), and family-specific entries; empty where a task points nowhere (a target speed)."""
+        return {}

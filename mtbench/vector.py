@@ -8,7 +8,9 @@ the spec's ``vector_entry_point``), not a SyncVectorEnv of Python objects:
   (object and int, with gymnasium's ``_key`` masks) in every reset and step info;
 - gymnasium's SAME_STEP autoreset: a sub-env whose episode ends is reset within the same step,
   and its real last observation is in ``infos["final_obs"]`` (its info in ``infos["final_info"]``),
-  which is what an off-policy replay buffer needs;
+  which is what an off-policy replay buffer needs; ``infos["final_info"]["body_pose"]`` holds the
+  sub-env's ``body_pose()`` at that last step, before the reset (an object array, masked by
+  ``"_body_pose"``), and :meth:`TaskVectorEnv.body_poses` reads the sub-envs' poses now;
 - sub-env i is seeded with ``seed + i``, as gymnasium's vector envs do, and every result is
   identical to N single envs stepped with the same seeds and actions (a test checks this).
 
@@ -210,7 +212,10 @@ class TaskVectorEnv(VectorEnv):
             final_info = {key: value.copy() for key, value in infos.items()}
             for key in [k for k in final_info if not k.startswith("_")]:
                 final_info["_" + key] = final_info["_" + key] & done
+            final_info["body_pose"] = np.full(self.num_envs, None, dtype=object)
+            final_info["_body_pose"] = done.copy()
             for i in np.flatnonzero(done):
+                final_info["body_pose"][i] = self.envs[i].body_pose()
                 final_obs[i] = obs[i].copy()
                 obs[i], _ = self.envs[i].reset()
                 self._elapsed[i] = 0
@@ -256,6 +261,10 @@ class TaskVectorEnv(VectorEnv):
         for i, (*_, info) in enumerate(results):
             infos = self._add_info(infos, info, i)
         return obs, rewards, terminated, truncated, infos
+
+    def body_poses(self, indices: Sequence[int] | None = None) -> list[dict[str, float]]:
+        """The sub-envs' ``body_pose()`` now (of ``indices``, default every sub-env)."""
+        return [self.envs[i].body_pose() for i in (range(self.num_envs) if indices is None else indices)]
 
     def render(self):
         """The frames of every sub-env (a tuple), in the sub-envs' render_mode."""

@@ -149,6 +149,51 @@ def test_out_of_range_actions_are_clipped(env_id, make_env):
     assert a[1] == b[1]
 
 
+# Where each family's observation shows its pose (field -> observation index); None: it does not, and the
+# pose is compared with the physics state instead. The Ant shows x, y only in its goal observation.
+OBSERVED_POSE = {"point": {"x": 0, "y": 1}, "wheel": {"x": 0, "y": 1}, "ant": {"x": 0, "y": 1},
+                 "pusher": {"x": 0, "y": 1, "heading": 2, "block0_x": 3, "block0_y": 4, "block2_y": 8},
+                 "metaworld": {"x": 0, "y": 1, "z": 2}, "cheetah": None, "dmc": None}
+MARK_KEYS = {"goal", "goal_radius", "direction", "target_block", "reference_block"}
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_body_pose_is_the_body_s_position_and_task_marks_what_the_task_points_at(env_id, make_env):
+    info = mtbench.env_info(env_id)
+    env = make_env(env_id)
+    base = env.unwrapped
+    dist = base.task_distribution
+    for task in (dist.test_tasks[0], dist.test_tasks[-1]):
+        obs, _ = env.reset(seed=3, options={"task": task})
+        start = base.body_pose()
+        for _ in range(30):
+            obs, *_ = env.step(np.ones(env.action_space.shape))
+        pose = base.body_pose()
+        assert "x" in pose and all(isinstance(v, float) and math.isfinite(v) for v in pose.values())
+        assert pose != start, "the body did not move"
+        observed = OBSERVED_POSE[info.family]
+        if info.family == "ant" and "goal" not in dist.types:
+            observed = None
+        if observed is not None:
+            for name, index in observed.items():
+                assert pose[name] == obs[index], (name, pose[name], obs[index])
+        else:  # a planar runner: its root's x slide is the first joint that moves along x
+            qpos = base.physics.data.qpos if info.family == "dmc" else base.data.qpos
+            assert pose["x"] in qpos.tolist()
+        marks = base.task_marks()
+        assert set(marks) <= MARK_KEYS, marks
+        if "goal" in marks:
+            assert len(marks["goal"]) == (3 if "z" in pose else 2)
+        if info.family in ("point", "wheel", "ant"):
+            assert set(marks) == ({"goal", "goal_radius"} if task.type == "goal" else {"direction"})
+            if task.type == "goal":
+                assert marks["goal"] == list(task.params["goal"])
+            elif task.type == "dir":
+                assert marks["direction"] == task.params["direction"]
+    if info.family == "wheel":  # the heading is the observed (cos, sin)
+        assert math.isclose(math.cos(pose["heading"]), obs[2]) and math.isclose(math.sin(pose["heading"]), obs[3])
+
+
 def test_unknown_ids_are_named():
     with pytest.raises(gym.error.NameNotFound, match="WheelDirGol"):
         gym.make("mtbench/WheelDirGol-v0")

@@ -12,7 +12,8 @@ NUM_ENVS = 5
 
 
 def single_rollout(env_id, tasks, seed, actions, reward_mode):
-    """What N single envs do with the same seeds (seed + i) and actions, autoresetting as SAME_STEP."""
+    """What N single envs do with the same seeds (seed + i) and actions, autoresetting as SAME_STEP: per step and
+    env (obs, reward, terminated, truncated, info, (last obs, last body pose) at an episode's end or None, pose)."""
     envs = [gym.make(env_id, reward_mode=reward_mode) for _ in tasks]
     obs = [env.reset(seed=seed + i, options={"task": t})[0] for i, (env, t) in enumerate(zip(envs, tasks))]
     steps = []
@@ -20,10 +21,10 @@ def single_rollout(env_id, tasks, seed, actions, reward_mode):
         row = []
         for i, env in enumerate(envs):
             o, r, term, trunc, info = env.step(action[i])
-            final = None
+            final, pose = None, env.unwrapped.body_pose()
             if term or trunc:
-                final, (o, _) = o, env.reset()
-            row.append((o, r, term, trunc, info, final))
+                final, (o, _) = (o, pose), env.reset()
+            row.append((o, r, term, trunc, info, final, env.unwrapped.body_pose()))
         steps.append(row)
     for env in envs:
         env.close()
@@ -51,7 +52,8 @@ def test_vector_env_matches_single_envs_exactly(env_id):
         np.testing.assert_array_equal(rewards, np.array([r[1] for r in row]))
         np.testing.assert_array_equal(terminated, [r[2] for r in row])
         np.testing.assert_array_equal(truncated, [r[3] for r in row])
-        for i, (_, _, _, _, info, final) in enumerate(row):
+        assert vec.body_poses() == [r[6] for r in row]
+        for i, (_, _, _, _, info, final, _) in enumerate(row):
             for key, value in info.items():
                 if key in ("task_type", "task_index") or key.startswith("reward_") or key == "success":
                     assert infos["_" + key][i], (key, i)
@@ -61,8 +63,9 @@ def test_vector_env_matches_single_envs_exactly(env_id):
                     assert key in info, f"the vector env has {key!r} for sub-env {i}, the single env does not"
             if final is not None:
                 ended += 1
-                assert infos["_final_obs"][i]
-                np.testing.assert_array_equal(infos["final_obs"][i], final)
+                assert infos["_final_obs"][i] and infos["final_info"]["_body_pose"][i]
+                np.testing.assert_array_equal(infos["final_obs"][i], final[0])
+                assert infos["final_info"]["body_pose"][i] == final[1], "the pose before the autoreset"
             else:
                 assert "_final_obs" not in infos or not infos["_final_obs"][i]
     assert ended >= NUM_ENVS, "every sub-env should have finished an episode"

@@ -104,6 +104,7 @@ whose physics diverges ends it with ``info["physics_diverged"]``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import mujoco
@@ -113,7 +114,7 @@ from gymnasium import spaces
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
 from mtbench.task_env import batch_sum_of_squares, family_options, sum_of_squares
-from mtbench.tasks.planar import PlanarBatch, planar_reward
+from mtbench.tasks.planar import PlanarBatch, planar_marks, planar_reward
 
 try:  # the clip ufunc itself: np.clip's Python-level argument handling costs three times as much
     from numpy._core.umath import clip as _clip
@@ -200,6 +201,18 @@ class AntEnv(MujocoEnv):
 
     def torso_height(self) -> float:
         return float(self._qpos[2])
+
+    def heading(self) -> float:
+        """The torso's yaw (rad, in [-π, π]): where its x axis points in the x-y plane."""
+        w, x, y, z = self._qpos[3:7].tolist()
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+    def body_pose(self) -> dict[str, float]:
+        x, y = self.xy()
+        return {"x": x, "y": y, "heading": self.heading()}
+
+    def task_marks(self) -> dict:
+        return planar_marks(self.task, GOAL_TOLERANCE)
 
     def contact_forces(self) -> np.ndarray:
         """clip(cfrc_ext, −1, 1) after the last step, shape (14, 6)."""

@@ -133,6 +133,10 @@ class HalfCheetahEnv(MujocoEnv):
         """The root's x velocity (m/s)."""
         return float(self._qvel[0])
 
+    def body_pose(self) -> dict[str, float]:
+        """The root's x alone: the runner moves forward and backward in its x-z plane."""
+        return {"x": float(self._qpos[0])}
+
     def _observe(self) -> np.ndarray:
         return np.concatenate((self._qpos[1:], self._qvel, self._torso))
 

@@ -163,7 +163,12 @@ class DMCEnv(TaskEnv):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float64)
         self._width, self._height, self._renderer = int(width), int(height), None
         self._dm_task = None
+        self._rootx = int(self.physics.model.jnt_qposadr[self.physics.model.name2id("rootx", "joint")])
         super().__init__(dist, reward_mode, render_mode)
+
+    def body_pose(self) -> dict[str, float]:
+        """The root's x alone (its ``rootx`` slide): the bodies move forward and backward in a plane."""
+        return {"x": float(self.physics.data.qpos[self._rootx])}
 
     def _apply_task(self, task: Task) -> None:
         self._dm_task = self._tasks[task.type]

@@ -433,6 +433,14 @@ class MetaWorldEnv(TaskEnv):
         """The current task's goal position (what the observation hides)."""
         return np.array(self._mw._get_pos_goal(), dtype=np.float64)
 
+    def body_pose(self) -> dict[str, float]:
+        """The hand (end effector) position, observation entries 0-2: it moves in 3-D."""
+        x, y, z = self._mw.get_endeff_pos().tolist()
+        return {"x": x, "y": y, "z": z}
+
+    def task_marks(self) -> dict:
+        return {"goal": self.goal().tolist()}
+
     def oracle(self):
         """Meta-World's scripted policy for the current task (see :func:`mtbench.oracle_policy`)."""
         return MetaWorldOracle(self)

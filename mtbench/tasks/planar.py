@@ -40,6 +40,14 @@ def direction_of(task: Task) -> float | None:
     return FIXED_DIRECTIONS.get(task.type)
 
 
+def planar_marks(task: Task, goal_tolerance: float) -> dict:
+    """What a planar task points at (``TaskEnv.task_marks``): its direction, or its goal and tolerance."""
+    theta = direction_of(task)
+    if theta is not None:
+        return {"direction": theta}
+    return {"goal": list(task.params["goal"]), "goal_radius": goal_tolerance}
+
+
 def planar_reward(task: Task, reward_mode: str, *, dt: float, goal_tolerance: float, goal_bonus: float,
                   goal_norm: int = 2) -> PlanarReward:
     """The reward function ``(x0, y0, x1, y1) -> (reward, info)`` of a planar task."""

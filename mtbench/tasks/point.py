@@ -67,7 +67,7 @@ from gymnasium import spaces
 
 from mtbench.task import Task, TaskDistribution, angle_task, square_goal_task
 from mtbench.task_env import TaskEnv, family_options
-from mtbench.tasks.planar import planar_reward
+from mtbench.tasks.planar import planar_marks, planar_reward
 
 TYPES = ("dir", "goal")
 OBS_DIM = 2
@@ -118,6 +118,13 @@ class PointEnv(TaskEnv):
     def xy(self) -> tuple[float, float]:
         """The point's position."""
         return self._position
+
+    def body_pose(self) -> dict[str, float]:
+        x, y = self._position
+        return {"x": x, "y": y}
+
+    def task_marks(self) -> dict:
+        return planar_marks(self.task, self.goal_tolerance)
 
     def _apply_task(self, task: Task) -> None:
         self._reward = planar_reward(task, self.reward_mode, dt=DT, goal_tolerance=self.goal_tolerance,

@@ -256,6 +256,25 @@ class PusherEnv(MujocoEnv):
         q = self.data.qpos if qpos is None else qpos
         return float(q[3 + 2 * self._reference]), float(q[4 + 2 * self._reference])
 
+    def body_pose(self) -> dict[str, float]:
+        """The hand's x, y and angle, then every block's x, y (``block{i}_x``, ``block{i}_y``)."""
+        q = self._qpos.tolist()
+        pose = {"x": q[0], "y": q[1], "heading": q[2]}
+        for i in range(self.n_blocks):
+            pose[f"block{i}_x"], pose[f"block{i}_y"] = q[3 + 2 * i], q[4 + 2 * i]
+        return pose
+
+    def task_marks(self) -> dict:
+        """The target block, and the goal (with the 'to-goal' success radius) or the reference block."""
+        marks = {"target_block": self._target}
+        if isinstance(self._reference, tuple):
+            marks["goal"] = list(self._reference)
+            if self.task.type == "to-goal":
+                marks["goal_radius"] = TO_GOAL_SUCCESS
+        else:
+            marks["reference_block"] = self._reference
+        return marks
+
     def _observe(self) -> np.ndarray:
         return np.concatenate((self._qpos, self._qvel))
 

@@ -98,7 +98,7 @@ from gymnasium import spaces
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task
 from mtbench.task_env import family_options
-from mtbench.tasks.planar import PlanarBatch, planar_reward, wrap_angle
+from mtbench.tasks.planar import PlanarBatch, planar_marks, planar_reward, wrap_angle
 
 TYPES = ("dir", "goal")
 OBS_DIM = 10
@@ -161,6 +161,13 @@ class WheelEnv(MujocoEnv):
     def xy_velocity(self) -> tuple[float, float]:
         """Chassis velocity (m/s, world frame)."""
         return float(self.data.qvel[0]), float(self.data.qvel[1])
+
+    def body_pose(self) -> dict[str, float]:
+        x, y, _, heading = self._qpos[:4].tolist()
+        return {"x": x, "y": y, "heading": heading}
+
+    def task_marks(self) -> dict:
+        return planar_marks(self.task, self.goal_tolerance)
 
     def _observe(self) -> np.ndarray:
         return self._observation(self._qpos.tolist(), self._qvel.tolist())

@@ -109,3 +109,14 @@ def test_unhealthy_torso_terminates_dir_but_not_original_goal(make_env):
 def test_bad_type_sets():
     with pytest.raises(ValueError, match=r"Ant task types \['forward'\] must be one of"):
         gym.make("mtbench/AntDir-v0", types=("forward",))
+
+
+def test_heading_is_the_torso_yaw(make_env):
+    base = make_env("mtbench/AntDirGoal-v0").unwrapped
+    base.reset(seed=0)
+    for yaw in (0.7, -2.5, math.pi / 2):
+        qpos = base.init_qpos.copy()
+        qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        base.set_state(qpos, base.init_qvel)
+        assert math.isclose(base.heading(), yaw, abs_tol=1e-12)
+        assert base.body_pose() == {"x": float(qpos[0]), "y": float(qpos[1]), "heading": base.heading()}
