@@ -54,6 +54,7 @@ import numpy as np
 import torch
 
 import mtbench
+import mtbench.episodes
 from baselines import devices, sampler
 from baselines.buffers import MultiTaskReplayBuffer
 from baselines.runner import AgentPlugin
@@ -131,6 +132,11 @@ class PEARLConfig:
     """Evaluate every this many iterations (and always after the last)."""
     checkpoint_every: int = 1
     """Checkpoint every this many iterations (and always after the last)."""
+    keep_episodes_per_type: int = 2
+    """Test tasks per type (the first of each) whose whole adaptation run (the first of ``num_evals``) the run keeps
+    in ``episodes.jsonl``: poses, rewards, codes (``mtbench.episodes``); 0 keeps none. Not oyster's."""
+    keep_episodes_every: int = 0
+    """Keep those episodes at the last evaluation and, if > 0, at every this many evaluations too. Not oyster's."""
     reward_mode: str = "original"
     """The env's reward mode ('original' or 'balanced')."""
     precision: str = "fp32"
@@ -166,7 +172,7 @@ def check_config(cfg: PEARLConfig) -> None:
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
     for name in ["num_initial_steps", "num_steps_prior", "num_steps_posterior", "num_extra_rl_steps_posterior",
-                 "num_exp_traj_eval", "num_eval_tasks"]:
+                 "num_exp_traj_eval", "num_eval_tasks", "keep_episodes_per_type", "keep_episodes_every"]:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name} must be a non-negative int, got {value!r}")
@@ -690,11 +696,13 @@ class PEARL:
         return {"time_collect_s": t1 - t0, "time_train_s": t2 - t1, **losses}
 
     # Evaluation.
-    def evaluate(self, iteration: int) -> list[dict]:
+    def evaluate(self, iteration: int, keep_episodes: bool = False) -> list[dict]:
         """The meta-test protocol on every test task and as many train tasks: one record per task.
 
         Its randomness comes from (seed, iteration) alone, so evaluating more or less often
-        never changes what training does.
+        never changes what training does. With ``keep_episodes`` the records of the kept test tasks
+        (``episodes.kept_tasks``) also hold ``"episodes"``: their ``episodes.jsonl`` line, which the
+        runner moves there; keeping draws no random numbers, so the returns are the same.
         """
         cfg = self.cfg
         torch.set_num_threads(1)
@@ -703,36 +711,47 @@ class PEARL:
         self.rng = np.random.default_rng(seq)
         self.torch_gen = devices.generator(self.device, int(seq.generate_state(1)[0]))
         try:
-            return self._evaluate(cfg)
+            return self._evaluate(cfg, iteration if keep_episodes else None)
         finally:
             self.rng, self.torch_gen = train_rng, train_gen
             torch.set_num_threads(cfg.num_threads)
 
-    def _evaluate(self, cfg: PEARLConfig) -> list[dict]:
+    def _evaluate(self, cfg: PEARLConfig, keep_at: int | None) -> list[dict]:
+        """The records; ``keep_at`` (the iteration) asks for the kept test tasks' first runs, whole."""
         episodes = cfg.num_steps_per_eval // cfg.max_path_length
+        kept = set(mtbench.episodes.kept_tasks(self.eval_test_tasks, self.dist.test_types, cfg.keep_episodes_per_type)
+                   if keep_at is not None else [])
         records = []
         for split, tasks in (("train", self.eval_train_tasks), ("test", self.eval_test_tasks)):
             runs: list[list[list[float]]] = [[] for _ in tasks]
             successes: list[list[bool]] = [[] for _ in tasks]
             codes: list[list[torch.Tensor]] = [[] for _ in tasks]
+            whole: dict[int, dict] = {}
             width = self.wide_vec.num_envs
-            for _ in range(cfg.num_evals):
+            for repeat in range(cfg.num_evals):
                 for start in range(0, len(tasks), width):
                     chunk = list(tasks[start:start + width])
+                    keep = [j for j, task in enumerate(chunk) if split == "test" and repeat == 0 and task in kept]
                     returns = sampler.evaluate(self.wide_vec, self, chunk, episodes, cfg.num_exp_traj_eval,
-                                               self._vec_seed(), deterministic=cfg.eval_deterministic)
-                    for j, (r, success, code) in enumerate(returns):
+                                               self._vec_seed(), deterministic=cfg.eval_deterministic, keep=keep)
+                    for j, (r, success, code, run) in enumerate(returns):
                         runs[start + j].append(r)
                         codes[start + j].append(code)
                         if success is not None:
                             successes[start + j].append(success)
-            for task, task_runs, task_successes, task_codes in zip(tasks, runs, successes, codes):
+                        if run is not None:
+                            whole[start + j] = run
+            for n, (task, task_runs, task_successes, task_codes) in enumerate(zip(tasks, runs, successes, codes)):
                 curve = np.mean(np.array(task_runs), axis=0)
                 record = {"split": split, "task_index": task.index, "task_type": task.type,
                           "episode_returns": [float(x) for x in curve], "final_return": float(curve[-1]),
                           **self.code_record(task_codes)}
                 if task_successes:  # the fraction of runs whose last episode ended in success
                     record["success"] = float(np.mean(task_successes))
+                if n in whole:
+                    record["episodes"] = mtbench.episodes.line(
+                        task, whole[n]["pose_fields"], whole[n]["marks"], whole[n]["episodes"], policy="agent",
+                        iteration=keep_at, evaluation_run=0)
                 records.append(record)
         return records
 

@@ -3,7 +3,9 @@
 A run folder holds (DESIGN.md "Runs"): ``config.json`` (algo, env, seed, preset, every config
 field, package versions, the git commit), ``progress.csv`` (one row per iteration),
 ``eval.jsonl`` (one line per evaluated task), ``references.json`` (the oracle and random returns
-of the test tasks that the normalised score uses) and ``checkpoints/last.pt``.
+of the test tasks that the normalised score uses), ``episodes.jsonl`` (the kept meta-test episodes
+of a few test tasks, and the oracle's on the same tasks: :mod:`mtbench.episodes`) and
+``checkpoints/last.pt``.
 
 Checkpoints are written after an iteration's rows, atomically (a temporary file, fsync, then
 ``os.replace``), and hold the algorithm's whole state: networks, optimisers, replay buffers, RNG
@@ -13,12 +15,15 @@ a run checkpointed on a GPU resumes on a CPU and the other way round (``resume(.
 ``config.json``'s ``devices`` lists each device a run ran on, from which iteration).
 ``resume`` loads the last checkpoint, drops any rows written after it (an iteration that was
 interrupted between its rows and its checkpoint) and carries on, so a run killed at any point
-ends with the same ``progress.csv`` as one that never stopped (wall-time columns aside).
+ends with the same ``progress.csv``, ``eval.jsonl`` and ``episodes.jsonl`` as one that never
+stopped (wall-time columns aside).
 
 An algorithm is a class with ``name``, ``__init__(env_id, cfg, seed)``, ``iteration(it) ->
-dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate(it) -> list[dict]``,
-``state_dict()``, ``load_state_dict()``, ``close()``, ``env_steps``, ``grad_steps``,
-``dist`` (the task distribution) and ``eval_test_tasks`` (the test tasks it evaluates).
+dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate(it, keep_episodes) ->
+list[dict]`` (with ``keep_episodes``, the kept tasks' records carry their ``episodes.jsonl`` line
+as ``"episodes"``), ``state_dict()``, ``load_state_dict()``, ``close()``, ``env_steps``,
+``grad_steps``, ``dist`` (the task distribution) and ``eval_test_tasks`` (the test tasks it
+evaluates); its config has ``keep_episodes_per_type`` and ``keep_episodes_every``.
 """
 
 from __future__ import annotations
@@ -42,7 +47,8 @@ import torch
 
 import mtbench
 from baselines import devices
-from mtbench.rollout import episode_return, random_policy
+from mtbench import episodes
+from mtbench.rollout import episode_return, random_policy, recorded_episode
 
 CHECKPOINT = "checkpoints/last.pt"
 FIXED_COLUMNS = ["iteration", "env_steps", "grad_steps", "time_total_s", "time_collect_s", "time_train_s",
@@ -136,6 +142,34 @@ def reference_returns(env_id: str, reward_mode: str, tasks, max_path_length: int
             "random": float(np.mean([t["random"] for t in per_task]))}
 
 
+def oracle_episodes(env_id: str, reward_mode: str, tasks, kept, max_path_length: int) -> list[dict]:
+    """The oracle's episode on each task of ``kept`` as ``episodes.jsonl`` lines (none for a family without an
+    oracle); the episode seed is the task's position in ``tasks``, as in :func:`reference_returns`, so each
+    return is the one references.json holds."""
+    if not kept or not mtbench.env_info(env_id).has_oracle:
+        return []
+    env = gym.make(env_id, reward_mode=reward_mode, max_episode_steps=max_path_length)
+    try:
+        oracle = mtbench.oracle_policy(env)
+        lines = []
+        for task in kept:
+            ep = recorded_episode(env, oracle, task, seed=list(tasks).index(task))
+            lines.append(episodes.line(task, list(env.unwrapped.body_pose()), env.unwrapped.task_marks(), [ep],
+                                       policy="oracle", iteration=None, evaluation_run=None))
+    finally:
+        env.close()
+    return lines
+
+
+def keeps_episodes(cfg, iteration: int) -> bool:
+    """Whether the evaluation after ``iteration`` keeps episodes: the last one, and every
+    ``keep_episodes_every``-th (every ``eval_every · keep_episodes_every`` iterations)."""
+    if cfg.keep_episodes_per_type == 0:
+        return False
+    every = cfg.keep_episodes_every * cfg.eval_every
+    return iteration == cfg.num_iterations - 1 or (every > 0 and (iteration + 1) % every == 0)
+
+
 def normalized(mean_return: float, refs: dict) -> float:
     """(R - R_random) / (R_oracle - R_random)."""
     return (mean_return - refs["random"]) / (refs["oracle"] - refs["random"])
@@ -149,14 +183,16 @@ class Run:
         self.dir = run_dir
         self.columns = columns
 
-    def truncate_to(self, iteration: int) -> None:
-        """Drop progress rows and eval lines of iterations after ``iteration`` (-1: all).
+    def truncate_to(self, iteration: int, keeps_episodes: Callable[[int], bool]) -> None:
+        """Drop progress rows, eval lines and kept episodes of iterations after ``iteration`` (-1: all, the
+        oracle's episodes too), and kept episodes of iterations that ``keeps_episodes`` no longer keeps
+        (the old last iteration of an extended run, which a run asked for the longer length never kept).
 
         A last line cut short by a kill is dropped; a malformed line before the last is
         corruption, reported rather than skipped.
         """
         progress, evals = self.dir / "progress.csv", self.dir / "eval.jsonl"
-        keep_rows, keep_lines = [], []
+        keep_rows = []
         if iteration >= 0 and progress.exists():
             with open(progress, newline="") as f:
                 reader = csv.DictReader(f)
@@ -172,19 +208,24 @@ class Run:
                     raise RunError(f"{progress} row {n + 2} is malformed: {row}") from None
                 if it <= iteration:
                     keep_rows.append(row)
-        if iteration >= 0 and evals.exists():
-            lines = evals.read_text().splitlines()
-            for n, line in enumerate(lines):
-                try:
-                    record = json.loads(line)
-                except json.JSONDecodeError:
-                    if n == len(lines) - 1:
-                        break
-                    raise RunError(f"{evals} line {n + 1} is not JSON: {line[:80]!r}") from None
-                if record["iteration"] <= iteration:
-                    keep_lines.append(line)
+        keep_lines = _json_lines(evals, lambda r: r["iteration"] <= iteration) if iteration >= 0 else []
+        kept = self.dir / episodes.FILE
+        kept_lines = _json_lines(kept, lambda r: r["policy"] == "oracle" or (
+            r["iteration"] <= iteration and keeps_episodes(r["iteration"]))) if iteration >= 0 else []
         self._write_progress(keep_rows)
-        _atomic_write_bytes(evals, lambda f: f.write("".join(line + "\n" for line in keep_lines).encode()))
+        _write_lines(evals, keep_lines)
+        if kept.exists():
+            _write_lines(kept, kept_lines)
+
+    def has_oracle_episodes(self) -> bool:
+        path = self.dir / episodes.FILE
+        return path.exists() and any(json.loads(line)["policy"] == "oracle" for line in path.read_text().splitlines())
+
+    def add_oracle_episodes(self, lines: list[dict]) -> None:
+        """Put the oracle's episodes first in episodes.jsonl (called after :meth:`truncate_to`: the file is whole)."""
+        path = self.dir / episodes.FILE
+        rest = path.read_text().splitlines() if path.exists() else []
+        _write_lines(path, [episodes.dumps(line) for line in lines] + rest)
 
     def _write_progress(self, rows: list[dict]) -> None:
         def write(f):
@@ -195,7 +236,13 @@ class Run:
             f.write(text.getvalue().encode())
         _atomic_write_bytes(self.dir / "progress.csv", write)
 
-    def append(self, row: dict, records: list[dict]) -> None:
+    def append(self, row: dict, records: list[dict], kept: list[dict]) -> None:
+        """One iteration's kept episodes, eval lines and progress row, each file synced before the next."""
+        if kept:
+            with open(self.dir / episodes.FILE, "a") as f:
+                f.write("".join(episodes.dumps(line) + "\n" for line in kept))
+                f.flush()
+                os.fsync(f.fileno())
         with open(self.dir / "eval.jsonl", "a") as f:
             for record in records:
                 f.write(json.dumps(record, sort_keys=True) + "\n")
@@ -205,6 +252,29 @@ class Run:
             csv.DictWriter(f, fieldnames=self.columns).writerow({c: row.get(c, "") for c in self.columns})
             f.flush()
             os.fsync(f.fileno())
+
+
+def _json_lines(path: Path, keep: Callable[[dict], bool]) -> list[str]:
+    """The lines of a JSON-lines file whose record ``keep`` accepts; a last line cut short by a kill is
+    dropped, a malformed line before it is a RunError."""
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    out = []
+    for n, line in enumerate(lines):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            if n == len(lines) - 1:
+                break
+            raise RunError(f"{path} line {n + 1} is not JSON: {line[:80]!r}") from None
+        if keep(record):
+            out.append(line)
+    return out
+
+
+def _write_lines(path: Path, lines: list[str]) -> None:
+    _atomic_write_bytes(path, lambda f: f.write("".join(line + "\n" for line in lines).encode()))
 
 
 def _split_types(dist) -> dict[str, tuple[str, ...]]:
@@ -289,7 +359,12 @@ def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str |
             start, elapsed = int(state["iteration"]) + 1, float(state["time_total_s"])
         if resume:
             _record_device(run_dir, cfg, start, used)
-        run.truncate_to(start - 1)
+        run.truncate_to(start - 1, lambda it: keeps_episodes(cfg, it))
+        if cfg.keep_episodes_per_type > 0 and not run.has_oracle_episodes():
+            kept = episodes.kept_tasks(algo.eval_test_tasks, algo.dist.test_types, cfg.keep_episodes_per_type)
+            lines = oracle_episodes(env_id, cfg.reward_mode, algo.eval_test_tasks, kept, cfg.max_path_length)
+            if lines:
+                run.add_oracle_episodes(lines)
         _loop(algo, cfg, run, start, elapsed, refs, progress_bar)
     finally:
         algo.close()
@@ -321,8 +396,9 @@ def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, pr
         records, t_eval = [], 0.0
         if (it + 1) % cfg.eval_every == 0 or last:
             t1 = time.perf_counter()
-            records = [{"iteration": it, **r} for r in algo.evaluate(it)]
+            records = [{"iteration": it, **r} for r in algo.evaluate(it, keep_episodes=keeps_episodes(cfg, it))]
             t_eval = time.perf_counter() - t1
+        kept = [r.pop("episodes") for r in records if "episodes" in r]
         elapsed += time.perf_counter() - t0
         row = {"iteration": it, "env_steps": algo.env_steps, "grad_steps": algo.grad_steps,
                "time_total_s": round(elapsed, 3), "time_eval_s": round(t_eval, 3), **stats}
@@ -330,7 +406,7 @@ def _loop(algo, cfg, run: Run, start: int, elapsed: float, refs: dict | None, pr
             row.update(_summary(records, _split_types(algo.dist), refs))
         for key in ("time_collect_s", "time_train_s"):
             row[key] = round(row[key], 3)
-        run.append(row, records)
+        run.append(row, records, kept)
         if writer is not None:
             for key, value in row.items():
                 if key != "iteration" and isinstance(value, (int, float)) and math.isfinite(value):

@@ -21,15 +21,21 @@ None (a fresh code from the posterior, as oyster's ``infer_posterior``). An agen
 the task (``told_task = True``: known-task SAC, the upper bound) instead gives every sub-env its
 code once, ``task_codes(tasks)``, and keeps it: there is nothing to infer. Sub-envs that have finished their quota keep stepping (the vector env
 steps all of them) and their data is dropped.
+
+:func:`evaluate` can also keep whole episodes of some tasks (``keep``): each trajectory then
+records the body's pose (``body_pose()``) at the reset and after every step, and where its code
+came from (prior, posterior or told). Reading poses draws no random numbers, so the returns are
+the same with and without keeping.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from mtbench import episodes
 from mtbench.task import Task
 
 
@@ -42,6 +48,8 @@ class Trajectory:
     terminals: list = field(default_factory=list)
     success: bool | None = None  # info["success"] at the last step, for task types that have it
     code: object = None  # the agent's code for this trajectory
+    source: str = "prior"  # where the code came from: "prior", "posterior" or "told"
+    poses: list | None = None  # body_pose() at the reset and after every step, for the tasks kept whole
 
     def add(self, o, a, r, o2, d) -> None:
         self.obs.append(o)
@@ -70,12 +78,13 @@ def context_of(traj_arrays: Sequence[dict[str, np.ndarray]]) -> dict[str, np.nda
 
 
 def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, trajectories_done: Callable,
-         next_codes: Callable) -> list[list[Trajectory]]:
+         next_codes: Callable, keep: Collection[int] = ()) -> list[list[Trajectory]]:
     """Step all sub-envs until ``trajectories_done(i, trajs)`` holds for each; returns the trajectories.
 
     The sub-envs whose trajectory ended at the same step and that go on get their next codes from
-    one call, ``next_codes(indices, their finished trajectories, their current codes)``, so the
-    agent infers them in one batched pass.
+    one call, ``next_codes(indices, their finished trajectories, their current codes)``, which
+    returns the codes and where each came from ("prior" or "posterior"), so the agent infers them
+    in one batched pass. The trajectories of the tasks in ``keep`` record the body's poses.
     """
     n = len(tasks)
     if n > vec.num_envs:
@@ -84,8 +93,11 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
     obs, _ = vec.reset(seed=seed, options={"tasks": padded})
     told = getattr(agent, "told_task", False)
     codes = agent.task_codes(padded) if told else agent.prior_codes(vec.num_envs)
+    keep = sorted(set(keep))
     finished = [[] for _ in range(n)]
-    current = [Trajectory(code=codes[i].clone()) for i in range(n)]
+    current = [Trajectory(code=codes[i].clone(), source="told" if told else "prior") for i in range(n)]
+    for i, pose in zip(keep, vec.body_poses(keep)):
+        current[i].poses = [pose]
     active = [True] * n
     while any(active):
         actions = agent.act(obs, codes, deterministic)
@@ -97,6 +109,8 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
             done = terminated[i] or truncated[i]
             o2 = infos["final_obs"][i] if done else next_obs[i]
             current[i].add(obs[i], actions[i], rewards[i], o2, float(terminated[i]))
+            if current[i].poses is not None:  # the pose before an autoreset is in final_info
+                current[i].poses.append(infos["final_info"]["body_pose"][i] if done else vec.body_poses([i])[0])
             if done:
                 if infos.get("_success") is not None and infos["_success"][i]:
                     current[i].success = bool(infos["success"][i])
@@ -106,10 +120,14 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
                 else:
                     going_on.append(i)
         if going_on:
+            sources = ["told"] * len(going_on)
             if not told:
-                codes[going_on] = next_codes(going_on, [finished[i] for i in going_on], codes[going_on].clone())
-            for i in going_on:
-                current[i] = Trajectory(code=codes[i].clone())
+                new_codes, sources = next_codes(going_on, [finished[i] for i in going_on], codes[going_on].clone())
+                codes[going_on] = new_codes
+            for i, source in zip(going_on, sources):
+                current[i] = Trajectory(code=codes[i].clone(), source=source)
+                if finished[i][-1].poses is not None:  # the sub-env has been reset: this is the new episode's start
+                    current[i].poses = vec.body_poses([i])
         obs = next_obs
     return finished
 
@@ -128,17 +146,19 @@ def collect(vec, agent, tasks: Sequence[Task], num_steps: int, seed: int, *, pos
 
     def next_codes(indices, trajs, codes):
         if posterior:
-            return agent.posterior_codes([context_for(i) for i in indices])
-        return agent.prior_codes(len(indices))
+            return agent.posterior_codes([context_for(i) for i in indices]), ["posterior"] * len(indices)
+        return agent.prior_codes(len(indices)), ["prior"] * len(indices)
 
     finished = _run(vec, agent, tasks, seed, False, done, next_codes)
     return [[t.arrays() for t in trajs] for trajs in finished]
 
 
 def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_eval: int, seed: int, *,
-             deterministic: bool = True) -> list[tuple[list[float], bool | None, object]]:
-    """Per task: the returns of ``num_episodes`` adaptation episodes, the last one's success, and the
-    code it ran with."""
+             deterministic: bool = True, keep: Collection[int] = ()
+             ) -> list[tuple[list[float], bool | None, object, dict | None]]:
+    """Per task: the returns of ``num_episodes`` adaptation episodes, the last one's success, the code
+    it ran with, and for the tasks whose indices are in ``keep`` the whole run (else None):
+    ``{"pose_fields", "marks", "episodes"}`` in ``episodes.jsonl``'s form (:mod:`mtbench.episodes`)."""
     def done(i, trajs):
         return len(trajs) >= num_episodes
 
@@ -151,7 +171,15 @@ def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_
             out[post] = agent.posterior_codes(contexts, previous=codes[post])
         if prior:
             out[prior] = agent.prior_codes(len(prior))
-        return out
+        return out, ["posterior" if j in post else "prior" for j in range(len(indices))]
 
-    finished = _run(vec, agent, tasks, seed, deterministic, done, next_codes)
-    return [([t.ret for t in trajs], trajs[-1].success, trajs[-1].code) for trajs in finished]
+    finished = _run(vec, agent, tasks, seed, deterministic, done, next_codes, keep)
+    marks = {i: vec.envs[i].task_marks() for i in keep}  # what sub-env i's task points at, as it ran
+    return [([t.ret for t in trajs], trajs[-1].success, trajs[-1].code,
+             _kept(trajs, marks[i]) if i in marks else None) for i, trajs in enumerate(finished)]
+
+
+def _kept(trajs: list[Trajectory], marks: dict) -> dict:
+    """A kept task's adaptation run: the pose field names, what the task points at, its episodes."""
+    return {"pose_fields": list(trajs[0].poses[0]), "marks": marks,
+            "episodes": [episodes.episode(t.poses, t.rewards, t.source, t.success) for t in trajs]}

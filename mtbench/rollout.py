@@ -1,4 +1,5 @@
-"""Episode rollouts of a policy on given tasks, and the oracle-versus-random table of ``mtbench demo``."""
+"""Episode rollouts of a policy on given tasks (returns, or whole recorded episodes), and the
+oracle-versus-random table of ``mtbench demo``."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from mtbench import episodes
 from mtbench.oracle import oracle_policy
 from mtbench.task import Task
 
@@ -23,6 +25,20 @@ def episode_return(env: gym.Env, policy: Policy, task: Task, seed: int) -> tuple
         total += float(reward)
         done = terminated or truncated
     return total, info.get("success")
+
+
+def recorded_episode(env: gym.Env, policy: Policy, task: Task, seed: int, code: str = "told") -> dict:
+    """One episode of ``policy`` on ``task`` as ``episodes.jsonl`` holds it (:func:`mtbench.episodes.episode`):
+    the same episode as :func:`episode_return` gives, with the body's pose at the reset and after every step."""
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed, options={"task": task})
+    poses, rewards, done = [base.body_pose()], [], False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        poses.append(base.body_pose())
+        rewards.append(reward)
+        done = terminated or truncated
+    return episodes.episode(poses, rewards, code, info.get("success"))
 
 
 def random_policy(env: gym.Env, seed: int) -> Policy:

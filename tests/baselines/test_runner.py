@@ -12,12 +12,15 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+import mtbench
 from baselines import known_task_sac, modular_pearl, pearl, runner
 from baselines.pearl import PEARL
+from mtbench import episodes
 from mtbench.cli import main
 
 PLUGINS = {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin, "known-task-sac": known_task_sac.plugin}
@@ -33,6 +36,10 @@ def rows(run_dir):
 
 def evals(run_dir):
     return [json.loads(line) for line in (Path(run_dir) / "eval.jsonl").read_text().splitlines()]
+
+
+def kept(run_dir):
+    return [json.loads(line) for line in (Path(run_dir) / episodes.FILE).read_text().splitlines()]
 
 
 @pytest.fixture(params=sorted(PLUGINS))
@@ -73,10 +80,10 @@ def test_same_seed_same_progress(tmp_path, algo):
 
 
 def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
-    reference = smoke(tmp_path / "reference", iterations=6, algo=algo)
+    reference = smoke(tmp_path / "reference", iterations=6, algo=algo, keep_episodes_every=1)
     out = tmp_path / "killed"
     command = [sys.executable, "-m", "mtbench.cli", "train", algo, "--env", ENV, "--preset", "smoke",
-               "--seed", "0", "--out", str(out), "--set", "num_iterations=6"]
+               "--seed", "0", "--out", str(out), "--set", "num_iterations=6", "--set", "keep_episodes_every=1"]
     for wait_rows in (2, 4):  # kill twice, at different points
         proc = subprocess.Popen(command if not (out / "config.json").exists() else
                                 [sys.executable, "-m", "mtbench.cli", "train", "--resume", str(out)],
@@ -92,6 +99,8 @@ def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
     assert main(["train", "--resume", str(out)]) == 0
     assert rows(out) == rows(reference)
     assert evals(out) == evals(reference)
+    assert kept(out) == kept(reference), "kept episodes duplicated or lost by a resume"
+    assert [line["iteration"] for line in kept(out) if line["policy"] == "agent"] == sorted(list(range(6)) * 2)
 
 
 def test_resume_without_a_checkpoint_starts_over(tmp_path):
@@ -183,12 +192,74 @@ def test_extending_a_finished_run_gives_the_longer_run(tmp_path, capsys, algo):
     assert main(["train", "--resume", str(extended), "--set", "num_iterations=3"]) == 0
     assert rows(extended) == rows(longer)
     assert evals(extended)[-len(evals(longer)):] == evals(longer)
+    assert kept(extended) == kept(longer), "the old last iteration's episodes, which the longer run never kept"
     config = json.loads((extended / "config.json").read_text())
     assert config["config"]["num_iterations"] == 3 and config["extended"] == [{"from": 2, "to": 3}]
     assert main(["train", "--resume", str(extended), "--set", "num_iterations=1"]) == 2
     assert "extended, not shortened" in capsys.readouterr().err
     assert main(["train", "--resume", str(extended), "--set", "meta_batch=2"]) == 2
     assert "only --set num_iterations" in capsys.readouterr().err
+
+
+MIXED = "mtbench/PointDirGoal-v0"  # two types: the kept subset must balance them
+
+
+def test_kept_episodes_follow_the_documented_schema(tmp_path, algo):
+    run = PLUGINS[algo].train(MIXED, "smoke", 0, tmp_path / "run", {"num_iterations": "3", "eval_every": "1"})
+    lines, notes = episodes.read(run / episodes.FILE)
+    assert not notes and all(set(line) == set(episodes.LINE_KEYS) for line in lines)
+    agent = [line for line in lines if line["policy"] == "agent"]
+    oracle = [line for line in lines if line["policy"] == "oracle"]
+    # The first two test tasks of each type, at the last evaluation only; the oracle's on the same tasks, once.
+    test_types = [t.type for t in gym.make(MIXED).unwrapped.task_distribution.test_tasks]
+    first = sorted([i for i, t in enumerate(test_types) if t == "dir"][:2] + [i for i, t in enumerate(test_types) if t == "goal"][:2])
+    assert [line["task_index"] for line in agent] == first == [line["task_index"] for line in oracle]
+    assert {line["iteration"] for line in agent} == {2} and {line["evaluation_run"] for line in agent} == {0}
+    assert [line["task_type"] for line in agent] == [test_types[i] for i in first]
+    refs = {t["task_index"]: t for t in json.loads((run / "references.json").read_text())["tasks"]}
+    curves = {r["task_index"]: r["episode_returns"] for r in evals(run) if r["iteration"] == 2 and r["split"] == "test"}
+    for line in agent + oracle:
+        task = mtbench.Task.from_dict(line["task"])
+        assert (task.index, task.type, task.split) == (line["task_index"], line["task_type"], "test")
+        assert line["pose_fields"] == ["x", "y"]
+        codes = [ep["code"] for ep in line["episodes"]]
+        if line["policy"] == "oracle":
+            assert codes == ["told"]
+            assert line["episodes"][0]["return"] == pytest.approx(refs[task.index]["oracle"], abs=1e-9)
+        else:  # smoke: 2 episodes of 20 steps, the first on the prior (num_exp_traj_eval 1)
+            assert codes == (["told"] * 2 if algo == "known-task-sac" else ["prior", "posterior"])
+            assert [ep["return"] for ep in line["episodes"]] == pytest.approx(curves[task.index])  # num_evals 1
+        for ep in line["episodes"]:
+            pose = np.array(ep["pose"])
+            assert pose.shape == (21, 2) and (pose[0] == 0).all(), "every episode starts at the origin"
+            assert (np.hypot(*np.diff(pose, axis=0).T) <= 0.1 + 2e-3).all(), "a step moves the point 0.1 at most"
+            if task.type == "goal":  # the original reward is minus the distance after the step
+                goal = np.array(task.params["goal"])
+                assert line["marks"] == {"goal": list(goal), "goal_radius": 0.1}
+                np.testing.assert_allclose(ep["rewards"], -np.hypot(*(pose[1:] - goal).T), atol=2e-3)
+                end = np.hypot(*(pose[-1] - goal))
+                if abs(end - 0.1) > 2e-3:  # rounding cannot tell which side of the tolerance it ended
+                    assert ep["success"] == (end <= 0.1)
+            else:
+                assert line["marks"] == {"direction": task.params["direction"]} and ep["success"] is None
+
+
+def test_keeping_episodes_changes_no_return_and_zero_keeps_none(tmp_path, algo):
+    keeping = smoke(tmp_path / "keeping", iterations=2, algo=algo, keep_episodes_every=1)
+    none = smoke(tmp_path / "none", iterations=2, algo=algo, keep_episodes_per_type=0)
+    assert rows(keeping) == rows(none) and evals(keeping) == evals(none)
+    assert (keeping / episodes.FILE).exists() and not (none / episodes.FILE).exists()
+
+
+def test_keeps_episodes_at_the_last_and_every_kth_evaluation():
+    cfg = pearl.make_config(MIXED, "smoke", {"num_iterations": "10", "eval_every": "2", "keep_episodes_every": "2"})
+    assert [it for it in range(10) if runner.keeps_episodes(cfg, it)] == [3, 7, 9]
+    cfg = pearl.make_config(MIXED, "smoke", {"num_iterations": "10", "eval_every": "3"})
+    assert [it for it in range(10) if runner.keeps_episodes(cfg, it)] == [9]
+    cfg = pearl.make_config(MIXED, "smoke", {"keep_episodes_per_type": "0"})
+    assert not any(runner.keeps_episodes(cfg, it) for it in range(cfg.num_iterations))
+    with pytest.raises(ValueError, match="keep_episodes_every must be a non-negative int, got -1"):
+        pearl.make_config(MIXED, "smoke", {"keep_episodes_every": "-1"})
 
 
 def test_per_type_columns_follow_each_splits_own_types():

@@ -38,16 +38,64 @@ def test_evaluate_runs_the_protocol(vec):
     agent = CountingAgent(2)
     tasks = list(vec.task_distribution.test_tasks[:2])
     results = sampler.evaluate(vec, agent, tasks, num_episodes=3, num_exp_traj_eval=2, seed=0)
-    assert len(results) == 2 and all(len(returns) == 3 for returns, _, _ in results)
+    assert len(results) == 2 and all(len(returns) == 3 for returns, _, _, _ in results)
     # After episode 1 the prior again, after episode 2 the posterior from both episodes' transitions,
     # told the code the task ran with so far; both tasks in one call, as their episodes end together.
     assert [len(c["obs"]) for c in agent.contexts] == [40, 40]
     assert {k: v.shape[1] for k, v in agent.contexts[0].items()} == \
         {"obs": 2, "actions": 2, "rewards": 1, "next_obs": 2, "terminals": 1}
     assert [p.tolist() for p in agent.previous] == [[[0.0], [0.0]]]
-    for returns, _, final_code in results:
+    for returns, _, final_code, kept in results:
         assert returns[0] == pytest.approx(returns[1]) and returns[2] == pytest.approx(-returns[0])
         assert final_code.tolist() == [1.0]  # the last episode ran on the posterior's code
+        assert kept is None  # no task asked to be kept
+
+
+def test_evaluate_keeps_whole_episodes_of_the_tasks_asked(vec):
+    agent = CountingAgent(2)
+    tasks = list(vec.task_distribution.test_tasks[:3])
+    results = sampler.evaluate(vec, agent, tasks, num_episodes=3, num_exp_traj_eval=2, seed=0, keep=[1])
+    assert [kept is None for *_, kept in results] == [True, False, True]
+    returns, success, _, kept = results[1]
+    assert kept["pose_fields"] == ["x", "y"] and kept["marks"] == {"direction": tasks[1].params["direction"]}
+    assert [ep["code"] for ep in kept["episodes"]] == ["prior", "prior", "posterior"]
+    # The point starts at the origin in every episode and moves 0.1 a step: left on the prior's code,
+    # right on the posterior's. A pose recorded after the autoreset instead of before would end at 0.
+    for ep, sign in zip(kept["episodes"], (-1, -1, 1)):
+        assert ep["pose"] == [[round(sign * 0.1 * t, 3) + 0.0, 0.0] for t in range(21)]
+        assert len(ep["rewards"]) == 20 and ep["success"] is None
+    assert [ep["return"] for ep in kept["episodes"]] == pytest.approx(returns)
+
+
+class ConstantAgent(CountingAgent):
+    """Drives the wheels with one action on the prior's code and another on the posterior's."""
+
+    def act(self, obs, codes, deterministic):
+        return np.where(codes.numpy()[:, :1] > 0, [[-0.5, 1.0]], [[1.0, 0.6]])
+
+
+def test_kept_poses_and_rewards_are_the_env_s_own():
+    vec = gym.make_vec("mtbench/WheelDirGoal-v0", num_envs=3, max_episode_steps=30)
+    tasks = list(vec.task_distribution.test_tasks[:2])
+    results = sampler.evaluate(vec, ConstantAgent(2), tasks, num_episodes=3, num_exp_traj_eval=1, seed=5, keep=[0, 1])
+    vec.close()
+    for i, (task, (_, success, _, kept)) in enumerate(zip(tasks, results)):
+        env = gym.make("mtbench/WheelDirGoal-v0", max_episode_steps=30)
+        assert kept["pose_fields"] == ["x", "y", "heading"]
+        for n, ep in enumerate(kept["episodes"]):  # the single env, seeded as sub-env i, resets on its own after
+            env.reset(seed=5 + i, options={"task": task}) if n == 0 else env.reset()
+            poses, rewards = [env.unwrapped.body_pose()], []
+            action = np.array([1.0, 0.6]) if ep["code"] == "prior" else np.array([-0.5, 1.0])
+            for _ in range(30):
+                _, reward, _, _, info = env.step(action)
+                poses.append(env.unwrapped.body_pose())
+                rewards.append(reward)
+            np.testing.assert_allclose(ep["pose"], [[p["x"], p["y"], p["heading"]] for p in poses], atol=5e-4)
+            np.testing.assert_allclose(ep["rewards"], rewards, atol=5e-4)
+            assert ep["success"] == info.get("success")
+        assert [ep["code"] for ep in kept["episodes"]] == ["prior", "posterior", "posterior"]
+        assert set(kept["marks"]) == ({"goal", "goal_radius"} if task.type == "goal" else {"direction"})
+        env.close()
 
 
 def test_collect_gives_whole_trajectories_until_the_quota(vec):
