@@ -251,6 +251,22 @@ def test_keeping_episodes_changes_no_return_and_zero_keeps_none(tmp_path, algo):
     assert (keeping / episodes.FILE).exists() and not (none / episodes.FILE).exists()
 
 
+@pytest.mark.parametrize("env_id", ["mtbench/WheelDirGoal-v0", "mtbench/PusherBlocks-v0"])
+def test_a_fast_run_s_episodes_file_stays_under_a_megabyte(env_id):
+    """What a fast run keeps (its last evaluation's lines and the oracle's), measured on an untrained agent:
+    the file's size depends on the episodes' lengths and counts, not on what was learned."""
+    cfg = pearl.make_config(env_id, "fast", {})
+    algo = PEARL(env_id, cfg, 0)
+    try:
+        lines = [r["episodes"] for r in algo.evaluate(cfg.num_iterations - 1, keep_episodes=True) if "episodes" in r]
+        tasks = episodes.kept_tasks(algo.eval_test_tasks, algo.dist.test_types, cfg.keep_episodes_per_type)
+        lines += runner.oracle_episodes(env_id, cfg.reward_mode, algo.eval_test_tasks, tasks, cfg.max_path_length)
+    finally:
+        algo.close()
+    assert len(lines) == 2 * 2 * len(algo.dist.test_types)
+    assert sum(len(episodes.dumps(line)) + 1 for line in lines) < 1_000_000
+
+
 def test_keeps_episodes_at_the_last_and_every_kth_evaluation():
     cfg = pearl.make_config(MIXED, "smoke", {"num_iterations": "10", "eval_every": "2", "keep_episodes_every": "2"})
     assert [it for it in range(10) if runner.keeps_episodes(cfg, it)] == [3, 7, 9]
