@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import html
 import itertools
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -436,6 +437,11 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                      ("train_vs_test", figures.train_vs_test), ("adaptation", figures.adaptation),
                      ("modular_diagnostics", figures.modular_diagnostics)):
         caption = fn(groups, out / "figures" / f"{name}.png")
+        if caption is not None:
+            blocks.append(Block("figure", caption, path=f"figures/{name}.png"))
+    for setting, by_label in groups.items():  # runs without episodes.jsonl, or not planar, have none
+        name = "paths_" + re.sub(r"[^A-Za-z0-9]+", "_", setting).strip("_")
+        caption = figures.paths(setting, by_label, out / "figures" / f"{name}.png")
         if caption is not None:
             blocks.append(Block("figure", caption, path=f"figures/{name}.png"))
     blocks += [Block("h2", "Cost"), cost_table(runs)]

@@ -282,3 +282,167 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
             "same estimate with the types shuffled across tasks, what it reads when structures carry "
             "nothing about types (runs made before this was logged have no dotted line). One line "
             "per seed.")
+
+
+# ------------------------------------------------------------------------------------------ paths
+TASK_CMAPS = ("Blues", "Oranges", "Greens", "Purples", "Reds", "Greys")
+
+
+def is_planar(line: dict) -> bool:
+    """The body moves in a plane: its pose has x and y and no z (Meta-World's hand moves in 3-D)."""
+    fields = line["pose_fields"]
+    return "x" in fields and "y" in fields and "z" not in fields
+
+
+def kept_lines(run: RunData) -> tuple[list[dict], list[dict]]:
+    """The run's planar kept episodes: the agent's lines at its last kept iteration, and the oracle's."""
+    planar = [line for line in run.episodes if is_planar(line)]
+    agent = [line for line in planar if line["policy"] == "agent"]
+    last = max((line["iteration"] for line in agent), default=None)
+    return ([line for line in agent if line["iteration"] == last],
+            [line for line in planar if line["policy"] == "oracle"])
+
+
+def _tracks(line: dict, ep: dict) -> tuple[np.ndarray, np.ndarray | None]:
+    """(T + 1, 2) positions of the body (the Pusher's hand), and of the target block where there is one."""
+    pose = np.array(ep["pose"], np.float64).reshape(-1, len(line["pose_fields"]))
+    col = {name: k for k, name in enumerate(line["pose_fields"])}
+    body = pose[:, [col["x"], col["y"]]]
+    target = line["marks"].get("target_block")
+    if target is None:
+        return body, None
+    return body, pose[:, [col[f"block{target}_x"], col[f"block{target}_y"]]]
+
+
+def end_distance(line: dict, ep: dict) -> float | None:
+    """How far from the task's goal an episode ended: the body's, or the target block's where it is pushed;
+    None for a task without a goal point."""
+    goal = line["marks"].get("goal")
+    if goal is None:
+        return None
+    body, block = _tracks(line, ep)
+    end = (body if block is None else block)[-1]
+    return float(np.hypot(*(end - np.asarray(goal, np.float64))))
+
+
+def _draw_paths(ax, lines: list[dict], reach: float) -> list[np.ndarray]:
+    """One task per colour map, its episodes light to dark; returns every point drawn (for the limits)."""
+    points = []
+    for k, line in enumerate(lines):
+        cmap = plt.get_cmap(TASK_CMAPS[k % len(TASK_CMAPS)])
+        eps = line["episodes"]
+        for e, ep in enumerate(eps):
+            shade = cmap(0.35 + 0.6 * e / (len(eps) - 1) if len(eps) > 1 else 0.8)
+            body, block = _tracks(line, ep)
+            label = f"{e + 1}: {ep['code']}" if k == 0 else None
+            if block is None:
+                ax.plot(body[:, 0], body[:, 1], color=shade, linewidth=1.3, label=label)
+                ax.plot(*body[-1], "o", color=shade, markersize=3.5)
+            else:  # the Pusher: the hand thin, the block it must move thick
+                ax.plot(body[:, 0], body[:, 1], color=shade, linewidth=0.7, alpha=0.7)
+                ax.plot(block[:, 0], block[:, 1], color=shade, linewidth=2.2, label=label)
+                ax.plot(*block[-1], "o", color=shade, markersize=4)
+                points.append(block)
+            points.append(body)
+        start = _tracks(line, eps[0])[0][0]
+        ax.plot(*start, "s", color="black", markersize=4)
+        marks, dark = line["marks"], cmap(0.95)
+        if "goal" in marks:
+            goal = np.asarray(marks["goal"], np.float64)
+            ax.plot(*goal, "*", color=dark, markersize=11, markeredgecolor="black", markeredgewidth=0.5)
+            if "goal_radius" in marks:
+                ax.add_patch(plt.Circle(goal, marks["goal_radius"], fill=False, linestyle="--", color=dark))
+            points.append(goal[None, :])
+        if "direction" in marks:
+            tip = start + reach * np.array([math.cos(marks["direction"]), math.sin(marks["direction"])])
+            ax.add_patch(matplotlib.patches.FancyArrowPatch(start, tip, arrowstyle="->", mutation_scale=12,
+                                                            color=dark, linewidth=1.5))
+            points.append(tip[None, :])
+        if "reference_block" in marks:
+            col = {name: c for c, name in enumerate(line["pose_fields"])}
+            j = marks["reference_block"]
+            ref = np.array(eps[-1]["pose"])[:, [col[f"block{j}_x"], col[f"block{j}_y"]]]
+            ax.plot(ref[:, 0], ref[:, 1], ":", color=dark, linewidth=1.2)
+            ax.plot(*ref[-1], "D", color=dark, markersize=5, fillstyle="none")
+            points.append(ref)
+    return points
+
+
+def miss_notes(lines: list[dict]) -> list[tuple[int, str, bool]]:
+    """Per task with a goal (k-th of ``lines``): how far its last episode ended from the goal, and whether
+    that is outside the success tolerance (a goal task driven past its goal, or never reaching it)."""
+    out = []
+    for k, line in enumerate(lines):
+        d = end_distance(line, line["episodes"][-1])
+        if d is None:
+            continue
+        radius = line["marks"].get("goal_radius")
+        text = f"task {line['task_index']}: ends {d:.2f} from goal" + (f" (tolerance {radius:g})" if radius else "")
+        out.append((k, text, radius is not None and d > radius))
+    return out
+
+
+def _miss_note(ax, lines: list[dict]) -> None:
+    """:func:`miss_notes` in the panel's corner, red where outside the tolerance."""
+    for n, (k, text, missed) in enumerate(miss_notes(lines)):
+        ax.text(0.02, 0.97 - 0.07 * n, text, transform=ax.transAxes, fontsize=6.5, va="top",
+                color="red" if missed else plt.get_cmap(TASK_CMAPS[k % len(TASK_CMAPS)])(0.95))
+
+
+def paths(setting: str, by_label: dict[str, list[RunData]], path: Path) -> str | None:
+    """The kept adaptation runs of a setting whose body moves in a plane, one panel per agent × test type,
+    the oracle's on the same tasks beside them; None where no run kept planar episodes."""
+    rows = []  # (row title, lines)
+    for label, runs in by_label.items():
+        run = next((r for r in sorted(runs, key=lambda r: r.seed) if kept_lines(r)[0]), None)
+        if run is not None:
+            agent, _ = kept_lines(run)
+            rows.append((f"{label}\nseed {run.seed}, iteration {agent[0]['iteration']}", agent))
+    if not rows:
+        return None
+    oracle = next((kept_lines(r)[1] for runs in by_label.values() for r in runs if kept_lines(r)[1]), [])
+    if oracle:
+        rows.append(("scripted oracle", oracle))
+    types = list(dict.fromkeys(line["task_type"] for _, lines in rows for line in lines))
+    fig, axes = plt.subplots(len(rows), len(types), figsize=(3.4 * len(types), 3.3 * len(rows)), squeeze=False)
+    fig.suptitle(f"{setting}: paths of the kept meta-test adaptation runs")
+    for c, task_type in enumerate(types):
+        column = [[line for line in lines if line["task_type"] == task_type] for _, lines in rows]
+        spans = [np.ptp(_tracks(line, ep)[0], axis=0).max() for lines in column for line in lines
+                 for ep in line["episodes"]]
+        reach = max(max(spans, default=0.0), 0.5)
+        points = []
+        for r, ((title, _), lines) in enumerate(zip(rows, column)):
+            ax = axes[r, c]
+            if not lines:
+                ax.set_visible(False)
+                continue
+            points += _draw_paths(ax, lines, reach)
+            _miss_note(ax, lines)
+            ax.set_title(f"{task_type}", fontsize=9)
+            if c == 0:
+                ax.set_ylabel(f"{title}\ny", fontsize=8)
+            ax.set_xlabel("x", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.legend(fontsize=6, loc="lower right", title="episode: code", title_fontsize=6)
+        # One square view per column, so an agent's paths and the oracle's compare at a glance.
+        allpts = np.concatenate(points)
+        lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+        centre, half = (lo + hi) / 2, 0.55 * max((hi - lo).max(), 0.2)
+        for r in range(len(rows)):
+            axes[r, c].set_xlim(centre[0] - half, centre[0] + half)
+            axes[r, c].set_ylim(centre[1] - half, centre[1] + half)
+            axes[r, c].set_aspect("equal", adjustable="box")
+    _save(fig, path)
+    pushed = any("target_block" in line["marks"] for _, lines in rows for line in lines)
+    return (f"{setting}: where the body went in the meta-test adaptation runs that the runs kept (episodes.jsonl), "
+            "at each agent's last kept evaluation (the first seed that kept them), one panel per agent and test "
+            "type holding that type's kept test tasks, one colour each. A run's episodes go from light to dark in "
+            "order (the legend gives each one's code: prior, posterior, or told the task); the black square is the "
+            "start, a dot each episode's end; stars are goals with their success tolerance dashed, arrows the "
+            "directions to drive in. "
+            + ("The thin line is the hand, the thick one the block to move; a dotted line ending in a diamond is "
+               "the reference block. " if pushed else "")
+            + ("The last row is the scripted oracle on the same tasks. " if oracle else "")
+            + "The note in a panel gives how far each goal task's last episode ended from its goal, red where "
+              "outside the tolerance: a path through the goal that goes on is a goal task driven as a direction.")

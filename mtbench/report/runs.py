@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mtbench import episodes as episode_file
+
 REQUIRED_CONFIG = ("algo", "env", "seed", "preset", "config")
 REQUIRED_COLUMNS = ("iteration", "env_steps", "grad_steps", "time_total_s", "return_train", "return_test")
 UPPER_BOUND = "known-task-sac"  # the agent told the task (baselines/known_task_sac.py): the yardstick
@@ -41,6 +43,7 @@ class RunData:
     notes: list[str] = field(default_factory=list)
     variant: str = ""  # the config fields that tell this run's agent from others of its algorithm and setting
     learned: dict | None = None  # the setting's learned-reference entry (references.py), where it has no oracle
+    episodes: list[dict] = field(default_factory=list)  # episodes.jsonl's lines (mtbench.episodes); [] without it
 
     @property
     def is_upper_bound(self) -> bool:
@@ -150,7 +153,21 @@ def load_run(path: str | Path) -> RunData:
         except json.JSONDecodeError as error:
             raise ValueError(f"references.json is not JSON ({error})") from None
     return RunData(path, str(config["algo"]), str(config["env"]), int(config["seed"]), str(config["preset"]),
-                   dict(config["config"]), progress, evals, references, notes)
+                   dict(config["config"]), progress, evals, references, notes, episodes=_read_episodes(path, notes))
+
+
+def _read_episodes(path: Path, notes: list[str]) -> list[dict]:
+    """The kept episodes, if the run has them; a corrupt file costs only its paths figure, not the run's scores."""
+    kept = path / episode_file.FILE
+    if not kept.exists():
+        return []
+    try:
+        lines, read_notes = episode_file.read(kept)
+    except (ValueError, OSError) as error:
+        notes.append(f"{error}; its paths are left out of the report")
+        return []
+    notes.extend(read_notes)
+    return lines
 
 
 def run_commit(run: RunData) -> str:
@@ -192,8 +209,10 @@ def load_runs(paths: list[str | Path]) -> list[RunData]:
     return sorted(runs, key=lambda r: (r.setting, r.label, r.seed, str(r.path)))
 
 
-# Config fields that do not change what is learned (the device changes the rounding, as the thread count does).
-NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent", "device"}
+# Config fields that do not change what is learned (the device changes the rounding, as the thread count does;
+# kept episodes are recorded, not learned from).
+NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent", "device", "keep_episodes_per_type",
+               "keep_episodes_every"}
 
 
 def _name_variants(runs: list[RunData]) -> None:
