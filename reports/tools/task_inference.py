@@ -141,8 +141,10 @@ def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 200
           f"its direction (cos, sin) {linear_r2(mu.numpy(), np.c_[np.cos(angle), np.sin(angle)]):.2f}, "
           f"the goal (x, y) {linear_r2(mu.numpy(), goals):.2f}")
     xy, r = replay["next_obs"][:, :, :2].astype(np.float64), replay["rewards"][:, :, 0].astype(np.float64)
+    axes = np.array([np.linalg.svd(c - c.mean(0), compute_uv=False) / np.sqrt(len(c)) for c in xy])
     print(f"- the contexts' positions: spread (std) {xy.std(1).mean():.3f} m, mean distance from the start "
-          f"{np.linalg.norm(xy, axis=-1).mean():.2f} m")
+          f"{np.linalg.norm(xy, axis=-1).mean():.2f} m; along their main axis {np.median(axes[:, 0]):.3f} m "
+          f"and across it {np.median(axes[:, 1]):.3f} m (medians)")
     if cfg.reward_mode == "original":
         errors = [np.linalg.norm(goal_from_context(xy[i], r[i]) - goals[i]) for i in range(len(tasks))]
         print(f"- the goal solved from each context's own transitions (least squares on r = −‖p′ − g‖): error median "
