@@ -76,8 +76,9 @@ randomisation (joint angles drawn from the task's own RandomState, seeded from t
 
 ## Version history
 
-- v0: first release. Its observations were float64 in the commits of its first day (session 2);
-  they became float32, as the issue that specified the ids asks, before that issue closed.
+- v0: first release. Its observations were float64 in its first commits (from e258c12,
+  2026-12-12); they became float32 in commit b07ff7d the same day, as the issue that specified
+  the ids asks, before that issue closed.
 """
 
 from __future__ import annotations
