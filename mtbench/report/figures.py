@@ -20,10 +20,21 @@ PNG_METADATA = {"Software": None}  # no version strings: the same runs give the 
 UPPER_BOUND_NAME = AGENT_NAMES[UPPER_BOUND]
 
 
-def _colors(groups: Groups) -> dict[str, str]:
-    labels = sorted({label for by_label in groups.values() for label in by_label})
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    return {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
+# Paul Tol's high-contrast scheme and black first: apart in lightness, so the first four agents of a
+# setting stay apart in grey and for colour-blind readers; then his muted colours, apart in hue only.
+PALETTE = ("#004488", "#DDAA33", "#BB5566", "#000000", "#44AA99", "#882255", "#88CCEE", "#999933")
+
+
+def agent_colors(groups: Groups) -> dict[str, str]:
+    """One colour per agent label, the same in every figure of a report: in label order, each agent takes
+    the least used palette colour that no agent sharing a setting with it has (so every agent has its own
+    while the palette lasts, and agents drawn side by side differ beyond it)."""
+    colors: dict[str, str] = {}
+    for label in sorted({label for by_label in groups.values() for label in by_label}):
+        beside = {colors.get(other) for by_label in groups.values() if label in by_label for other in by_label}
+        free = [c for c in PALETTE if c not in beside] or list(PALETTE)
+        colors[label] = min(free, key=list(colors.values()).count)
+    return colors
 
 
 def _grid(n: int, title: str):
@@ -139,7 +150,7 @@ def _label_axes(ax, setting: str, ylabel: str, xlabel: str = "environment steps"
 
 
 def learning_curves(groups: Groups, path: Path) -> str:
-    colors = _colors(groups)
+    colors = agent_colors(groups)
     fig, axes = _grid(len(groups), "Meta-test return during meta-training")
     for ax, (setting, by_label) in zip(axes, groups.items()):
         all_runs = [r for runs in by_label.values() for r in runs]
@@ -162,7 +173,7 @@ def _any_learned(groups: Groups) -> bool:
 
 
 def per_type_curves(groups: Groups, path: Path) -> str:
-    colors = _colors(groups)
+    colors = agent_colors(groups)
     fig, axes = _grid(len(groups), "Meta-test return by task type")
     for ax, (setting, by_label) in zip(axes, groups.items()):
         for label, runs in by_label.items():
@@ -180,7 +191,7 @@ def per_type_curves(groups: Groups, path: Path) -> str:
 
 
 def train_vs_test(groups: Groups, path: Path) -> str:
-    colors = _colors(groups)
+    colors = agent_colors(groups)
     fig, axes = _grid(len(groups), "Meta-train versus meta-test tasks")
     for ax, (setting, by_label) in zip(axes, groups.items()):
         for label, runs in by_label.items():
@@ -200,7 +211,7 @@ def final_records(run: RunData, split: str = "test") -> list[dict]:
 
 
 def adaptation(groups: Groups, path: Path) -> str:
-    colors = _colors(groups)
+    colors = agent_colors(groups)
     fig, axes = _grid(len(groups), "Adaptation at meta-test: return per context episode")
     told = False
     for ax, (setting, by_label) in zip(axes, groups.items()):
@@ -248,19 +259,21 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
         return None
     fig, axes = plt.subplots(1, 3, figsize=(15.6, 3.8))
     fig.suptitle("Modular PEARL's annealing")
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = agent_colors(groups)
     keys = sorted({(s, lab) for s, lab, _ in runs})
-    color = {k: cycle[i % len(cycle)] for i, k in enumerate(keys)}
+    # An agent keeps its colour; one that ran in several settings gets a line style per setting
+    # (dotted is the target's and chance's).
+    style = {(s, lab): ("-", "--", "-.")[[k for k in keys if k[1] == lab].index((s, lab)) % 3] for s, lab in keys}
     seen = set()
     for setting, label, run in runs:
         it = run.column("iteration")
         name = f"{label}, {setting}" if (setting, label) not in seen else None
         seen.add((setting, label))
-        c = color[(setting, label)]
-        axes[0].plot(it, run.column("anneal_temperature"), color=c, label=name, alpha=0.8)
-        axes[1].plot(it, run.column("anneal_accept_worse"), color=c, label=name, alpha=0.8)
+        c, ls = colors[label], style[(setting, label)]
+        axes[0].plot(it, run.column("anneal_temperature"), ls, color=c, label=name, alpha=0.8)
+        axes[1].plot(it, run.column("anneal_accept_worse"), ls, color=c, label=name, alpha=0.8)
         axes[1].plot(it, run.column("anneal_target_rate"), ":", color=c, alpha=0.8)
-        axes[2].plot(it, run.column("anneal_structure_type_mi"), color=c, label=name, alpha=0.8)
+        axes[2].plot(it, run.column("anneal_structure_type_mi"), ls, color=c, label=name, alpha=0.8)
         if "anneal_structure_type_mi_chance" in run.progress:
             axes[2].plot(it, run.column("anneal_structure_type_mi_chance"), ":", color=c, alpha=0.8)
     axes[0].set_yscale("log")
