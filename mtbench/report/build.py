@@ -372,9 +372,10 @@ def to_markdown(blocks: list[Block]) -> str:
 
 def to_html(blocks: list[Block], out: Path) -> str:
     parts = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'><title>mtbench report</title>",
-             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
-             "table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 6px}"
-             "img{max-width:100%}figcaption{font-style:italic;margin-bottom:1.5em}</style></head><body>"]
+             f"<style>body{{font-family:sans-serif;max-width:{figures.REPORT_WIDTH_PX}px;margin:2em auto;"
+             "line-height:1.4}table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 6px}"
+             "figure{margin:1em 0}img{max-width:100%}figcaption{font-style:italic;margin-bottom:1.5em}</style>"
+             "</head><body>"]
     for b in blocks:
         if b.kind in ("h1", "h2"):
             parts.append(f"<{b.kind}>{html.escape(b.text)}</{b.kind}>")

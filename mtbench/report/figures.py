@@ -18,8 +18,9 @@ Groups = dict[str, dict[str, list[RunData]]]  # setting -> agent label -> runs (
 STYLES = ("-", "--", ":", "-.")
 PNG_METADATA = {"Software": None}  # no version strings: the same runs give the same bytes
 UPPER_BOUND_NAME = AGENT_NAMES[UPPER_BOUND]
-
-
+STEPS = "environment steps"
+DPI = 110
+REPORT_WIDTH_PX = 1100  # report.html's column: a figure wider than this is shown shrunk to it
 # Paul Tol's high-contrast scheme and black first: apart in lightness, so the first four agents of a
 # setting stay apart in grey and for colour-blind readers; then his muted colours, apart in hue only.
 PALETTE = ("#004488", "#DDAA33", "#BB5566", "#000000", "#44AA99", "#882255", "#88CCEE", "#999933")
@@ -38,7 +39,9 @@ def agent_colors(groups: Groups) -> dict[str, str]:
 
 
 def _grid(n: int, title: str):
-    cols = min(n, 3)
+    """Two panels a row at most, so that a row is about as wide as the report's column and its text is
+    shown near the size it was drawn."""
+    cols = min(n, 2)
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
     for ax in axes.ravel()[n:]:
@@ -52,15 +55,19 @@ def _legend(ax) -> None:
     if len(ax.get_legend_handles_labels()[1]) <= 3:
         ax.legend(fontsize=8)
     else:
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.25), frameon=False, ncols=2)
 
 
 def _save(fig, path: Path) -> None:
+    """Steps in SI prefixes (50k, 1.2M) and no offset on any axis: a '1e5' in the corner is easy to miss."""
     for ax in fig.axes:
-        if ax.get_xlabel() == "environment steps":
-            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        if ax.get_xlabel() == STEPS:
+            ax.xaxis.set_major_formatter(matplotlib.ticker.EngFormatter(sep=""))
+        for axis in (ax.xaxis, ax.yaxis):
+            if isinstance(axis.get_major_formatter(), matplotlib.ticker.ScalarFormatter):
+                axis.get_major_formatter().set_useOffset(False)
     fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=PNG_METADATA, bbox_inches="tight")
+    fig.savefig(path, dpi=DPI, metadata=PNG_METADATA, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -142,7 +149,7 @@ def _plot_band(ax, x, curves, color: str, label: str, style: str = "-", alpha: f
     ax.fill_between(x, lo, hi, color=color, alpha=alpha, linewidth=0)
 
 
-def _label_axes(ax, setting: str, ylabel: str, xlabel: str = "environment steps") -> None:
+def _label_axes(ax, setting: str, ylabel: str, xlabel: str = STEPS) -> None:
     ax.set_title(setting)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -231,13 +238,14 @@ def adaptation(groups: Groups, path: Path) -> str:
                     ax.plot([1, k], [level, level], linestyle=(0, (6, 3)), color=colors[label], linewidth=1.2,
                             label=f"{label}: reference level" if first_level else None)
                     ax.annotate(f"upper bound: {task_type}", (k, level), xytext=(-2, 3), textcoords="offset points",
-                                ha="right", va="bottom", fontsize=7, color=colors[label])
+                                ha="right", va="bottom", fontsize=8, color=colors[label])
                     first_level = False
                     continue
                 m, lo, hi = mean_band(np.array(curves))
                 k = np.arange(1, len(m) + 1)
                 ax.plot(k, m, style, marker="o", color=colors[label], label=f"{label}: {task_type}")
                 ax.fill_between(k, lo, hi, color=colors[label], alpha=0.12, linewidth=0)
+        ax.margins(y=0.12)  # room above the top reference level for its label
         ax.set_title(setting)
         ax.set_xlabel("episode of the adaptation run")
         ax.set_ylabel("test return (per episode)")
@@ -257,7 +265,7 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
             if "anneal_temperature" in r.progress]
     if not runs:
         return None
-    fig, axes = plt.subplots(1, 3, figsize=(15.6, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(10.4, 3.6))
     fig.suptitle("Modular PEARL's annealing")
     colors = agent_colors(groups)
     keys = sorted({(s, lab) for s, lab, _ in runs})
@@ -271,9 +279,9 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
         seen.add((setting, label))
         c, ls = colors[label], style[(setting, label)]
         axes[0].plot(it, run.column("anneal_temperature"), ls, color=c, label=name, alpha=0.8)
-        axes[1].plot(it, run.column("anneal_accept_worse"), ls, color=c, label=name, alpha=0.8)
+        axes[1].plot(it, run.column("anneal_accept_worse"), ls, color=c, alpha=0.8)
         axes[1].plot(it, run.column("anneal_target_rate"), ":", color=c, alpha=0.8)
-        axes[2].plot(it, run.column("anneal_structure_type_mi"), ls, color=c, label=name, alpha=0.8)
+        axes[2].plot(it, run.column("anneal_structure_type_mi"), ls, color=c, alpha=0.8)
         if "anneal_structure_type_mi_chance" in run.progress:
             axes[2].plot(it, run.column("anneal_structure_type_mi_chance"), ":", color=c, alpha=0.8)
     axes[0].set_yscale("log")
@@ -286,8 +294,10 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
               "Structure separates types" + (" (dotted: chance)" if chance else ""))
     for ax, title in zip(axes, titles):
         ax.set_xlabel("iteration")
-        ax.set_title(title)
-        _legend(ax)
+        ax.set_title(title, fontsize=10)
+    # One legend below the three panels, which draw the same runs.
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="upper center", bbox_to_anchor=(0.5, 0), fontsize=8,
+               ncols=min(len(keys), 2), frameon=False)
     _save(fig, path)
     return ("Modular PEARL's training temperature, the rate at which worse proposals were accepted "
             "against its target (dotted), and the mutual information between a train task's type and "
@@ -398,7 +408,7 @@ def miss_notes(lines: list[dict]) -> list[tuple[int, str, bool]]:
 def _miss_note(ax, lines: list[dict]) -> None:
     """:func:`miss_notes` in the panel's corner, red where outside the tolerance."""
     for n, (k, text, missed) in enumerate(miss_notes(lines)):
-        ax.text(0.02, 0.97 - 0.07 * n, text, transform=ax.transAxes, fontsize=6.5, va="top",
+        ax.text(0.02, 0.97 - 0.07 * n, text, transform=ax.transAxes, fontsize=7.5, va="top",
                 color="red" if missed else plt.get_cmap(TASK_CMAPS[k % len(TASK_CMAPS)])(0.95))
 
 
@@ -432,12 +442,12 @@ def paths(setting: str, by_label: dict[str, list[RunData]], path: Path) -> str |
                 continue
             points += _draw_paths(ax, lines, reach)
             _miss_note(ax, lines)
-            ax.set_title(f"{task_type}", fontsize=9)
+            ax.set_title(f"{task_type}", fontsize=10)
             if c == 0:
-                ax.set_ylabel(f"{title}\ny", fontsize=8)
-            ax.set_xlabel("x", fontsize=8)
-            ax.tick_params(labelsize=7)
-            ax.legend(fontsize=6, loc="lower right", title="episode: code", title_fontsize=6)
+                ax.set_ylabel(f"{title}\ny", fontsize=9)
+            ax.set_xlabel("x", fontsize=9)
+            ax.tick_params(labelsize=8)
+            ax.legend(fontsize=7.5, loc="lower right", title="episode: code", title_fontsize=7.5)
         # One square view per column, so an agent's paths and the oracle's compare at a glance.
         allpts = np.concatenate(points)
         lo, hi = allpts.min(axis=0), allpts.max(axis=0)

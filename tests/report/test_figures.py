@@ -1,6 +1,11 @@
-"""The report's figures: one colour per agent in every figure, and the first colours apart in grey."""
+"""The report's figures at the size report.html shows them: steps without offset notation, text large
+enough to read, one colour per agent in every figure, and the first colours apart in grey."""
+
+import re
+import struct
 
 import matplotlib.colors
+import matplotlib.text
 import numpy as np
 import pytest
 
@@ -10,16 +15,18 @@ from tests.report.test_report import write_run
 
 EVERY_FIGURE = {"learning_curves.png", "per_type.png", "train_vs_test.png", "adaptation.png",
                 "modular_diagnostics.png", "paths_WheelDirGoal_v0_balanced.png"}
+SMALLEST_TEXT_PX = 11  # on screen: about the smallest text read without leaning in
 
 
 def write_runs_with_every_figure(root):
     """Run folders whose report has every figure: PEARL (keeping its episodes), Modular PEARL and the upper
-    bound on Wheel-Dir-Goal, and PEARL alone on Wheel-Dir."""
+    bound on Wheel-Dir-Goal, and PEARL alone on Wheel-Dir; 90k steps an iteration, as the fast preset's runs."""
     for seed in range(2):
-        write_episodes(write_run(root, f"pearl-s{seed}", seed=seed))
-        write_run(root, f"mpearl-s{seed}", algo="modular-pearl", seed=seed, level=0.2, anneal=True)
-        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9)
-        write_run(root, f"dir-s{seed}", env="mtbench/WheelDir-v0", seed=seed, types=("dir",))
+        steps = {"seed": seed, "steps_per_iteration": 90_000}
+        write_episodes(write_run(root, f"pearl-s{seed}", **steps))
+        write_run(root, f"mpearl-s{seed}", algo="modular-pearl", level=0.2, anneal=True, **steps)
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", level=0.9, **steps)
+        write_run(root, f"dir-s{seed}", env="mtbench/WheelDir-v0", types=("dir",), **steps)
     return root
 
 
@@ -39,6 +46,35 @@ def drawn(tmp_path, monkeypatch):
     make_report([root], tmp_path / "out")
     assert set(kept) == EVERY_FIGURE
     return kept, root
+
+
+def _shown_axes(fig):
+    return [ax for ax in fig.axes if ax.get_visible()]
+
+
+def test_steps_read_in_si_prefixes_and_no_axis_has_an_offset(drawn):
+    figs, _ = drawn
+    step_axes = 0
+    for name, fig in figs.items():
+        for ax in _shown_axes(fig):
+            for axis in (ax.xaxis, ax.yaxis):
+                assert axis.get_offset_text().get_text() == "", (name, ax.get_title())
+            if ax.get_xlabel() == figures.STEPS:
+                step_axes += 1
+                ticks = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
+                assert "100k" in ticks and all(re.fullmatch(r"[0-9.]+[kM]?", t) for t in ticks), (name, ticks)
+    assert step_axes == 6  # two settings in each of the three figures over steps
+
+
+def test_text_is_legible_at_the_width_the_report_shows_the_figure(drawn, tmp_path):
+    figs, _ = drawn
+    for name, fig in figs.items():
+        width = struct.unpack(">I", (tmp_path / "out" / "figures" / name).read_bytes()[16:20])[0]  # the PNG's IHDR
+        px_per_point = figures.DPI / 72 * min(1.0, figures.REPORT_WIDTH_PX / width)
+        texts = [t for t in fig.findobj(matplotlib.text.Text) if t.get_visible() and t.get_text().strip()
+                 and (t.axes is None or t.axes.get_visible())]
+        smallest = min(texts, key=lambda t: t.get_fontsize())
+        assert smallest.get_fontsize() * px_per_point >= SMALLEST_TEXT_PX, (name, width, smallest.get_text())
 
 
 def test_an_agent_has_one_colour_in_every_figure_and_agents_differ(drawn):

@@ -17,7 +17,8 @@ TEST_TASKS = 4  # task i has type TYPES[i % 2]
 
 
 def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False,
-              env="mtbench/WheelDirGoal-v0", types=TYPES, tasks=TEST_TASKS, references=True, preset="fast"):
+              env="mtbench/WheelDirGoal-v0", types=TYPES, tasks=TEST_TASKS, references=True, preset="fast",
+              steps_per_iteration=1000):
     """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower).
 
     Test task i has type ``types[i % len(types)]``; the second type is the one ``goal_gap`` lowers.
@@ -53,7 +54,7 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
                               **({"structure": [[i % 2, 0, 0, 1]]} if anneal else {})})
             test = float(np.mean(list(finals.values())))
             by_type = {t: float(np.mean([r for i, r in finals.items() if type_of[i] == t])) for t in types}
-            row = {"iteration": it, "env_steps": 1000 * (it + 1), "grad_steps": 500 * (it + 1),
+            row = {"iteration": it, "env_steps": steps_per_iteration * (it + 1), "grad_steps": 500 * (it + 1),
                    "time_total_s": 30.0 * (it + 1), "time_collect_s": 1.0, "time_train_s": 25.0, "time_eval_s": 4.0,
                    "return_train": test + 5, "return_test": test, "loss_qf": 1.0,
                    **{f"return_train_{t}": by_type[t] + 5 for t in types}, **{f"return_test_{t}": by_type[t] for t in types},
