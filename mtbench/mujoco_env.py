@@ -16,10 +16,16 @@ Rendering: ``render_mode="rgb_array"`` or ``"depth_array"``, headless through EG
 mtbench`` sets ``MUJOCO_GL=egl`` unless it is set or a display is present), which works on a
 CPU-only machine with Mesa's software renderer. Shadows are off by default
 (``shadows=True`` turns them on; they cost more than the rest of a software-rendered frame).
+A family whose model has no marker bodies of its own shows its task by drawing into the rendered
+scene (``_draw_task``, with :func:`draw_disk` and :func:`draw_arrow`): such geoms exist in that
+frame alone, never in the model, so physics and observations cannot change with rendering. The
+camera is a model camera's name, -1 (the free camera) or a ``mujoco.MjvCamera``
+(:func:`follow_camera`: a view that tracks a body and adds nothing to the model either).
 """
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 
 import mujoco
@@ -31,6 +37,46 @@ from mtbench.task_env import TaskEnv
 _DIVERGENCE_WARNINGS = slice(int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC) + 1)
 _NO_DIVERGENCE = [0, 0, 0]
 assert _DIVERGENCE_WARNINGS.stop - _DIVERGENCE_WARNINGS.start == len(_NO_DIVERGENCE)
+
+
+GOAL_RGBA = (0.2, 0.8, 0.3, 0.6)  # the Wheel's goal_marker colour, so every family shows a goal alike
+DIRECTION_RGBA = (0.2, 0.5, 0.9, 0.8)  # the Wheel's dir_marker colour
+
+
+def draw_disk(scene: mujoco.MjvScene, xy: tuple[float, float], radius: float, rgba: tuple[float, ...],
+              z: float = 0.003) -> None:
+    """A flat disk on the floor at ``xy``, in this frame only (nothing is added to the model)."""
+    geom = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([radius, 0.002, 0.0]),
+                        np.array([xy[0], xy[1], z]), np.eye(3).ravel(), np.asarray(rgba, np.float32))
+    scene.ngeom += 1
+
+
+def draw_arrow(scene: mujoco.MjvScene, start: tuple[float, float, float], direction: float, length: float,
+               width: float, rgba: tuple[float, ...]) -> None:
+    """A horizontal arrow from ``start`` along ``direction`` (rad in the x-y plane), in this frame only: a
+    shaft and a two-barbed head, each a capsule from one point to another."""
+    tip = (start[0] + length * math.cos(direction), start[1] + length * math.sin(direction), start[2])
+    barb = 0.3 * length
+    segments = [(start, tip)] + [(tip, (tip[0] + barb * math.cos(direction + turn),
+                                        tip[1] + barb * math.sin(direction + turn), tip[2]))
+                                 for turn in (0.8 * math.pi, -0.8 * math.pi)]
+    for a, b in segments:
+        geom = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
+                            np.asarray(rgba, np.float32))
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, np.asarray(a, np.float64),
+                             np.asarray(b, np.float64))
+        scene.ngeom += 1
+
+
+def follow_camera(body: int, distance: float, elevation: float = -90.0, azimuth: float = 90.0) -> mujoco.MjvCamera:
+    """A camera that tracks ``body`` from ``distance`` m at ``elevation`` degrees (-90: straight down)."""
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid = body
+    camera.distance, camera.elevation, camera.azimuth = distance, elevation, azimuth
+    return camera
 
 
 def asset_path(name: str) -> str:
@@ -47,7 +93,7 @@ class MujocoEnv(TaskEnv):
         frame_skip: physics steps per env step.
         task_distribution, reward_mode, render_mode: see :class:`TaskEnv`.
         width, height: rendered image size in pixels.
-        camera: a camera name in the model, or -1 for the free camera.
+        camera: a camera name in the model, -1 for the free camera, or a ``mujoco.MjvCamera``.
         shadows: render shadows (slow in software).
     """
 
@@ -55,7 +101,7 @@ class MujocoEnv(TaskEnv):
 
     def __init__(self, model_file: str | mujoco.MjModel, frame_skip: int, *, task_distribution: TaskDistribution,
                  reward_mode: str, render_mode: str | None = None, width: int = 480, height: int = 480,
-                 camera: str | int = -1, shadows: bool = False):
+                 camera: str | int | mujoco.MjvCamera = -1, shadows: bool = False):
         if isinstance(model_file, mujoco.MjModel):
             self.model = model_file
         else:
@@ -128,7 +174,12 @@ class MujocoEnv(TaskEnv):
             if self.render_mode == "depth_array":
                 self._renderer.enable_depth_rendering()
         self._renderer.update_scene(self.data, camera=self._camera)
+        self._draw_task(self._renderer.scene)
         return self._renderer.render()
+
+    def _draw_task(self, scene: mujoco.MjvScene) -> None:
+        """Add the geoms that show the current task to a frame's scene; none by default (the Wheel's own
+        marker bodies show its task)."""
 
     def close(self):
         if self._renderer is not None:

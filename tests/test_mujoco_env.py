@@ -66,3 +66,63 @@ def test_bad_render_arguments(make_env):
     env.reset(seed=0)
     with pytest.raises(RuntimeError, match="render_mode"):
         env.unwrapped.render()
+
+
+# One id per family that renders through mtbench's own code (dm-control and Meta-World render with theirs).
+RENDERED = ["mtbench/PointDirGoal-v0", "mtbench/WheelDirGoal-v0", "mtbench/AntDirGoal-v0",
+            "mtbench/AntForwardBackward-v0", "mtbench/PusherBlocks-v0", "mtbench/HalfCheetahVel-v0"]
+
+
+def _filmed_rollout(env, task, steps: int, render: bool):
+    obs, _ = env.reset(seed=3, options={"task": task})
+    rng = np.random.default_rng(0)
+    observations, rewards, frames = [obs], [], [env.render()] if render else []
+    for _ in range(steps):
+        obs, reward, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        observations.append(obs)
+        rewards.append(reward)
+        if render:
+            frames.append(env.render())
+    return np.array(observations), np.array(rewards), frames
+
+
+@pytest.mark.parametrize("env_id", RENDERED)
+def test_rendering_changes_no_observation_or_reward(env_id, make_env):
+    plain, filmed = make_env(env_id), make_env(env_id, render_mode="rgb_array", width=48, height=48)
+    dist = plain.unwrapped.task_distribution
+    for task in dist.test_tasks[:len(dist.test_types)]:  # one of each type
+        obs, rewards, _ = _filmed_rollout(plain, task, 8, render=False)
+        try:
+            filmed_obs, filmed_rewards, frames = _filmed_rollout(filmed, task, 8, render=True)
+        except Exception as error:  # no EGL on this machine
+            pytest.skip(f"headless rendering unavailable here: {error}")
+        np.testing.assert_array_equal(filmed_obs, obs)
+        np.testing.assert_array_equal(filmed_rewards, rewards)
+        assert frames[0].shape == (48, 48, 3) and frames[0].dtype == np.uint8
+
+
+@pytest.mark.parametrize("env_id", ["mtbench/PointDirGoal-v0", "mtbench/WheelDirGoal-v0", "mtbench/AntDirGoal-v0",
+                                    "mtbench/AntForwardBackward-v0"])
+def test_the_frame_shows_the_task(env_id, make_env):
+    """Two tasks from the same reset seed: the same state, so only what the frame shows of the task differs."""
+    env = make_env(env_id, render_mode="rgb_array", width=64, height=64)
+    frames = []
+    for task in env.unwrapped.task_distribution.test_tasks[:2]:
+        env.reset(seed=0, options={"task": task})
+        frames.append(_render_or_skip(env))
+    assert not np.array_equal(*frames)
+
+
+@pytest.mark.parametrize("env_id", ["mtbench/AntDirGoal-v0", "mtbench/PusherBlocks-v0"])
+def test_families_without_marker_bodies_draw_their_task_into_the_frame(env_id, make_env, monkeypatch):
+    env = make_env(env_id, render_mode="rgb_array", width=64, height=64)
+    base = env.unwrapped
+    ngeom = base.model.ngeom
+    for task in base.task_distribution.test_tasks[:2]:
+        env.reset(seed=0, options={"task": task})
+        marked = _render_or_skip(env)
+        assert base._renderer.scene.ngeom > ngeom
+        with monkeypatch.context() as m:
+            m.setattr(base, "_draw_task", lambda scene: None)
+            assert not np.array_equal(marked, env.render())
+    assert base.model.ngeom == ngeom, "drawn into the frame, never added to the model"

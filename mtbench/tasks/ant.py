@@ -97,6 +97,14 @@ whose physics diverges ends it with ``info["physics_diverged"]``.
 - The balanced 'goal' reward and Ant-Dir-Goal are the paper's, not PEARL's; Ant-Dir-Goal observes
   the 113 values of ant-goal for both types, since a goal task needs the torso's xy.
 
+## Rendering
+
+``render_mode="rgb_array"`` looks down on the torso from 9 m and follows it (the default ``camera``;
+``camera="track"`` is gymnasium's side view, which cannot show a goal 3 m away). A 'goal' task is a
+green disk of the success radius at the goal, a direction (dir, forward, backward) a blue arrow
+above the torso; both are drawn into the frame, not the model (:mod:`mtbench.mujoco_env`), so the
+observation's 14 bodies and their contact forces are those of an env that never renders.
+
 ## Version history
 
 - v0: first release.
@@ -111,7 +119,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from mtbench.mujoco_env import MujocoEnv
+from mtbench.mujoco_env import DIRECTION_RGBA, GOAL_RGBA, MujocoEnv, draw_arrow, draw_disk, follow_camera
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
 from mtbench.task_env import batch_sum_of_squares, family_options, sum_of_squares
 from mtbench.tasks.planar import PlanarBatch, planar_marks, planar_reward
@@ -136,6 +144,7 @@ CONTACT_COST_WEIGHT = 0.5e-3
 SURVIVE_REWARD = 1.0
 HEALTHY_Z_RANGE = (0.2, 1.0)
 RESET_NOISE_SCALE = 0.1
+TORSO = 1  # the torso's body id
 NUM_TRAIN_TASKS = 150
 NUM_TEST_TASKS = 30
 
@@ -171,7 +180,7 @@ class AntEnv(MujocoEnv):
     def __init__(self, types=("dir", "goal"), *, reward_mode: str = "original", num_train_tasks: int | None = None,
                  num_test_tasks: int | None = None, task_seed: int = 0,
                  reset_noise_scale: float = RESET_NOISE_SCALE, render_mode: str | None = None,
-                 width: int = 480, height: int = 480, camera: str | int = "track"):
+                 width: int = 480, height: int = 480, camera: str | int | mujoco.MjvCamera | None = None):
         types = tuple(types)
         fixed = types == ("forward", "backward")
         if num_train_tasks is None:
@@ -185,6 +194,7 @@ class AntEnv(MujocoEnv):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
         self._reward = None
+        camera = follow_camera(TORSO, distance=9.0, elevation=-80.0) if camera is None else camera
         super().__init__("ant.xml", FRAME_SKIP, task_distribution=dist, reward_mode=reward_mode,
                          render_mode=render_mode, width=width, height=height, camera=camera)
         assert self.model.nbody == _NUM_BODIES
@@ -213,6 +223,15 @@ class AntEnv(MujocoEnv):
 
     def task_marks(self) -> dict:
         return planar_marks(self.task, GOAL_TOLERANCE)
+
+    def _draw_task(self, scene: mujoco.MjvScene) -> None:
+        """The goal as a disk of the success radius; a direction as an arrow above the torso, which it follows."""
+        marks = self.task_marks()
+        if "goal" in marks:
+            draw_disk(scene, marks["goal"], marks["goal_radius"], GOAL_RGBA)
+        if "direction" in marks:
+            x, y = self.xy()
+            draw_arrow(scene, (x, y, 1.2), marks["direction"], length=1.0, width=0.04, rgba=DIRECTION_RGBA)
 
     def contact_forces(self) -> np.ndarray:
         """clip(cfrc_ext, −1, 1) after the last step, shape (14, 6)."""

@@ -53,6 +53,14 @@ PEARL clips each action component to ±0.1, so it moves √2 faster along diagon
 speed instead, so every direction of a 'dir' task has the same best return. The original 'goal'
 reward is PEARL's; 'dir' and the balanced goal reward are mtbench's, shared with the Wheel family.
 
+## Rendering
+
+No physics engine, so no MuJoCo frame: ``render_mode="rgb_array"`` draws a top-down picture with
+numpy (``width`` × ``height`` pixels, default 240), the square ±2.2 of the start, which holds every
+point a 20-step episode can reach: a 0.5 grid, the point (dark red), a 'goal' task's tolerance
+disk (green) and a 'dir' task's direction as a blue arrow from the start. Drawing reads the state
+only.
+
 ## Version history
 
 - v0: first release.
@@ -81,6 +89,10 @@ GOAL_BONUS = 1.0
 NUM_TRAIN_TASKS = 80
 NUM_TEST_TASKS = 20
 
+VIEW_HALF_WIDTH = 2.2  # the rendered square's half side: the reach of a 20-step episode (2.0), and a margin
+_BACKGROUND, _GRID = (235, 235, 235), (205, 205, 205)
+_GOAL, _DIRECTION, _POINT = (51, 204, 77), (51, 128, 230), (150, 30, 30)
+
 _TASK_TYPES = {"dir": angle_task("dir"), "goal": square_goal_task("goal", GOAL_HALF_WIDTH)}
 
 
@@ -99,12 +111,13 @@ def task_distribution(types=TYPES, *, num_train_tasks=NUM_TRAIN_TASKS, num_test_
 class PointEnv(TaskEnv):
     """The Point family (module docstring: the spec). Options are keyword arguments of gym.make."""
 
-    metadata = {"render_modes": [], "render_fps": int(1 / DT)}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / DT)}
 
     def __init__(self, types=TYPES, *, reward_mode: str = "original", num_train_tasks: int = NUM_TRAIN_TASKS,
                  num_test_tasks: int = NUM_TEST_TASKS, task_seed: int = 0,
                  goal_tolerance: float = GOAL_TOLERANCE, goal_bonus: float = GOAL_BONUS,
-                 render_mode: str | None = None):
+                 render_mode: str | None = None, width: int = 240, height: int = 240):
+        self._width, self._height = int(width), int(height)
         self.goal_tolerance = float(goal_tolerance)
         self.goal_bonus = float(goal_bonus)
         self.dt = DT
@@ -142,6 +155,32 @@ class PointEnv(TaskEnv):
         self._position = (x1, y1)
         reward, info = self._reward(x0, y0, x1, y1)
         return np.array(self._position), reward, False, False, info
+
+    def render(self) -> np.ndarray:
+        """The top-down picture of the module docstring's "Rendering", (height, width, 3) uint8."""
+        if self.render_mode is None:
+            raise RuntimeError("render() needs a render_mode; make the env with render_mode='rgb_array'")
+        w, h = self._width, self._height
+        metres = 2 * VIEW_HALF_WIDTH / min(w, h)  # per pixel
+        x = (np.arange(w) + 0.5 - w / 2) * metres
+        y = (h / 2 - np.arange(h) - 0.5) * metres
+        x, y = np.meshgrid(x, y)
+        frame = np.empty((h, w, 3), np.uint8)
+        frame[:] = _BACKGROUND
+        frame[(np.abs(x - 0.5 * np.round(x / 0.5)) < metres / 2) | (np.abs(y - 0.5 * np.round(y / 0.5)) < metres / 2)] = _GRID
+        marks = self.task_marks()
+        if "goal" in marks:
+            gx, gy = marks["goal"]
+            frame[(x - gx) ** 2 + (y - gy) ** 2 <= max(marks["goal_radius"], 2 * metres) ** 2] = _GOAL
+        if "direction" in marks:
+            cx, cy = math.cos(marks["direction"]), math.sin(marks["direction"])
+            along, across = x * cx + y * cy, np.abs(y * cx - x * cy)
+            shaft = (along >= 0) & (along <= 0.8) & (across <= max(0.03, metres))
+            head = (along > 0.8) & (along <= 1.0) & (across <= 0.5 * (1.0 - along))  # a triangle, 0.2 long
+            frame[shaft | head] = _DIRECTION
+        px, py = self._position
+        frame[(x - px) ** 2 + (y - py) ** 2 <= max(0.07, 2 * metres) ** 2] = _POINT
+        return frame
 
     def oracle(self):
         """The scripted controller for the current task (see :func:`mtbench.oracle_policy`)."""

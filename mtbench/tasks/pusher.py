@@ -93,6 +93,14 @@ state and every block (target hidden). mtbench adds the three other types, the b
 the shaping term, block friction as joint damping and dry friction (MAESN's blocks slid on the
 table's contact friction), generated blocks for any n_blocks, and a control cost.
 
+## Rendering
+
+``render_mode="rgb_array"`` looks down on the table (camera ``top``). The model's green disk marks
+a goal; the frame also shows the target block on a dark disk, the reference block on a grey one,
+and an arrow from the target block toward ('to-') or away from ('from-') its reference point.
+These are drawn into the frame, not the model (:mod:`mtbench.mujoco_env`), so physics and
+observations are those of an env that never renders.
+
 ## Version history
 
 - v0: first release.
@@ -108,7 +116,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from mtbench.mujoco_env import MujocoEnv, asset_path
+from mtbench.mujoco_env import MujocoEnv, asset_path, draw_arrow, draw_disk
 from mtbench.task import Task, TaskDistribution, TaskType
 from mtbench.task_env import family_options
 
@@ -274,6 +282,17 @@ class PusherEnv(MujocoEnv):
         else:
             marks["reference_block"] = self._reference
         return marks
+
+    def _draw_task(self, scene: mujoco.MjvScene) -> None:
+        """The target block on a dark disk, the reference block on a grey one, and the push's way as an arrow."""
+        bx, by = self.block_xy(self._target)
+        draw_disk(scene, (bx, by), 1.8 * BLOCK_HALF, (0.1, 0.1, 0.1, 0.5))
+        if not isinstance(self._reference, tuple):
+            draw_disk(scene, self.block_xy(self._reference), 1.8 * BLOCK_HALF, (0.5, 0.5, 0.5, 0.5))
+        rx, ry = self.reference_xy()
+        toward = math.atan2(ry - by, rx - bx)
+        draw_arrow(scene, (bx, by, 2.5 * BLOCK_HALF), toward if self._toward else toward + math.pi,
+                   length=5 * BLOCK_HALF, width=0.008, rgba=(0.1, 0.1, 0.1, 0.9))
 
     def _observe(self) -> np.ndarray:
         return np.concatenate((self._qpos, self._qvel))

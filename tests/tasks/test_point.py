@@ -58,3 +58,20 @@ def test_balanced_goal_reward_is_progress_then_a_bonus_for_staying(make_env):
     assert info["success"] and reward == pytest.approx(point.GOAL_BONUS)
     obs, reward, _, _, info = env.step(np.zeros(2))                       # staying keeps the bonus
     assert info["success"] and info["reward_at_goal"] == pytest.approx(point.GOAL_BONUS)
+
+
+def test_the_top_down_frame_draws_the_point_and_the_goal_where_they_are(make_env):
+    env = make_env("mtbench/PointGoal-v0", render_mode="rgb_array", width=88, height=88)
+    task = env.unwrapped.task_distribution.test_tasks[0]
+    env.reset(options={"task": task})
+    frame = env.render()
+    assert frame.shape == (88, 88, 3) and frame.dtype == np.uint8
+    pixel = 88 / (2 * point.VIEW_HALF_WIDTH)  # pixels per unit, the start at the centre
+
+    def at(x, y):
+        return tuple(frame[int(44 - y * pixel), int(44 + x * pixel)])
+
+    gx, gy = task.params["goal"]
+    assert at(gx, gy) == point._GOAL and at(0.0, 0.0) == point._POINT
+    with pytest.raises(RuntimeError, match="render_mode"):
+        make_env("mtbench/PointGoal-v0").unwrapped.render()
