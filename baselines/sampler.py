@@ -163,20 +163,27 @@ def evaluate(vec, agent, tasks: Sequence[Task], num_episodes: int, num_exp_traj_
         return len(trajs) >= num_episodes
 
     def next_codes(indices, trajs, codes):
-        out = codes.clone()
-        post = [j for j, t in enumerate(trajs) if len(t) >= num_exp_traj_eval]
-        prior = [j for j, t in enumerate(trajs) if len(t) < num_exp_traj_eval]
-        if post:
-            contexts = [context_of([t.arrays() for t in trajs[j]]) for j in post]
-            out[post] = agent.posterior_codes(contexts, previous=codes[post])
-        if prior:
-            out[prior] = agent.prior_codes(len(prior))
-        return out, ["posterior" if j in post else "prior" for j in range(len(indices))]
+        return adapted_codes(agent, trajs, codes, num_exp_traj_eval)
 
     finished = _run(vec, agent, tasks, seed, deterministic, done, next_codes, keep)
     marks = {i: vec.envs[i].task_marks() for i in keep}  # what sub-env i's task points at, as it ran
     return [([t.ret for t in trajs], trajs[-1].success, trajs[-1].code,
              _kept(trajs, marks[i]) if i in marks else None) for i, trajs in enumerate(finished)]
+
+
+def adapted_codes(agent, histories: Sequence[Sequence[Trajectory]], codes, num_exp_traj_eval: int):
+    """The meta-test protocol's next code for each task, given its episodes so far (``histories``) and its
+    current code (a row of ``codes``): from the posterior given all of them once ``num_exp_traj_eval`` are
+    in (tasks that are there are inferred in one call), else a fresh prior draw; and where each came from."""
+    out = codes.clone()
+    post = [j for j, t in enumerate(histories) if len(t) >= num_exp_traj_eval]
+    prior = [j for j, t in enumerate(histories) if len(t) < num_exp_traj_eval]
+    if post:
+        contexts = [context_of([t.arrays() for t in histories[j]]) for j in post]
+        out[post] = agent.posterior_codes(contexts, previous=codes[post])
+    if prior:
+        out[prior] = agent.prior_codes(len(prior))
+    return out, ["posterior" if j in post else "prior" for j in range(len(histories))]
 
 
 def _kept(trajs: list[Trajectory], marks: dict) -> dict:
