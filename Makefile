@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,baselines,ray,dmc,metaworld]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,baselines,render,ray,dmc,metaworld]"
 	touch $(STAMP)
 
 # The main job: the oracle/random table, then short PEARL and known-task SAC (the upper bound) runs on
