@@ -456,7 +456,7 @@ def evaluate_run(algorithm_cls, cfg, run_dir: str | Path) -> list[dict]:
 
 @dataclasses.dataclass(frozen=True)
 class AgentPlugin:
-    """What ``mtbench train``/``eval`` find through the ``mtbench.agents`` entry-point group."""
+    """What ``mtbench train``/``eval``/``render`` find through the ``mtbench.agents`` entry-point group."""
 
     name: str
     algorithm: type
@@ -529,3 +529,10 @@ class AgentPlugin:
     def evaluate(self, run_dir: str | Path, device: str | None = None) -> list[dict]:
         _, cfg = self.config_of(run_dir, device)
         return evaluate_run(self.algorithm, cfg, run_dir)
+
+    def render(self, run_dir: str | Path, out: str | Path | None = None, tasks: list[int] | None = None, *,
+               every: int | None = None, size: int = 240, device: str | None = None) -> dict:
+        """Videos and filmstrips of the last checkpoint's meta-test episodes (:mod:`baselines.render`); the index."""
+        from baselines import render  # matplotlib and ffmpeg only for a render, not for every training process
+
+        return render.render_run(self, run_dir, out, tasks, every=every, size=size, device=device)

@@ -1,11 +1,13 @@
-"""The ``mtbench`` command: list, demo, train, eval, report, sweep.
+"""The ``mtbench`` command: list, demo, train, eval, render, report, sweep.
 
-``mtbench train`` and ``mtbench eval`` find agents through the ``mtbench.agents`` entry-point
+``mtbench train``, ``eval`` and ``render`` find agents through the ``mtbench.agents`` entry-point
 group (``baselines`` registers ``pearl``), so this package never imports an agent's code until
 asked, and never imports torch itself. An agent entry point is an object with
 ``train(env_id, preset, seed, out, overrides)``, ``resume(run_dir)`` and ``evaluate(run_dir)``;
 ``resume`` may take ``num_iterations`` (extend the run) and a keyword ``device``, ``evaluate`` a
-keyword ``device`` (they are passed only when asked for).
+keyword ``device`` (they are passed only when asked for). ``mtbench render`` needs one more,
+``render(run_dir, out, tasks, every=, size=[, device=])`` returning the index it wrote
+(``baselines.render``); an agent without it is told so.
 """
 
 from __future__ import annotations
@@ -156,6 +158,30 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render(args: argparse.Namespace) -> int:
+    overrides = _overrides(args.set)
+    if set(overrides) - {"device"}:
+        raise ValueError(f"render takes only --set device=D (to replay on another device), got {sorted(overrides)}")
+    algo = _run_algo(args.run_dir)
+    plugin = load_agent(algo)
+    if not hasattr(plugin, "render"):
+        raise ValueError(f"agent {algo!r} cannot render: its plugin has no render(run_dir, out, tasks, ...) method")
+    index = plugin.render(args.run_dir, args.out, args.tasks, every=args.every, size=args.size, **overrides)
+    out = Path(args.out) if args.out else Path(args.run_dir) / "render"
+    fmt = index["format"]
+    print(f"checkpoint of iteration {index['iteration']}: every {index['every']} step(s) filmed, "
+          f"{index['size']}×{index['size']} px, {index['fps']:g} fps, videos as "
+          + ("MP4" if fmt == "mp4" else "GIF (no ffmpeg: pip install -e '.[render]' for MP4)"))
+    print("| test task | type | episode returns | frames | seconds | video | filmstrip |\n"
+          "| --- | --- | --- | --- | --- | --- | --- |")
+    for t in index["tasks"]:
+        returns = ", ".join(f"{e['return']:.1f}" for e in t["episodes"])
+        print(f"| {t['task_index']} | {t['task_type']} | {returns} | {t['frames']} | {t['seconds']:.1f} | "
+              f"{t['video']} | {t['filmstrip']} |")
+    print(f"(in {out}, indexed by {out / 'render.json'})")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     import warnings
 
@@ -196,6 +222,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", metavar="DIR", help="a run folder")
     p.add_argument("--set", action="append", metavar="device=D", help="evaluate on device D (cpu, cuda, cuda:N)")
     p.set_defaults(run=_eval)
+    p = sub.add_parser("render", help="videos and filmstrips of a run's meta-test episodes, from its last checkpoint")
+    p.add_argument("run_dir", metavar="DIR", help="a run folder")
+    p.add_argument("-o", "--out", help="the folder to write (default DIR/render, which mtbench report shows)")
+    p.add_argument("--tasks", type=int, nargs="+", metavar="INDEX",
+                   help="test task indices (default: the tasks episodes.jsonl keeps, the first of each test type)")
+    p.add_argument("--every", type=int, help="film every k-th step (default: the smallest k giving at most 300 "
+                   "frames per task)")
+    p.add_argument("--size", type=int, default=240, help="frame width and height in pixels, even (default 240)")
+    p.add_argument("--set", action="append", metavar="device=D", help="replay on device D (cpu, cuda, cuda:N)")
+    p.set_defaults(run=_render)
     p = sub.add_parser("report", help="figures and tables from run folders")
     p.add_argument("run_dirs", nargs="+", metavar="DIR", help="run folders, or folders holding them")
     p.add_argument("-o", "--out", required=True, help="the report folder to write")
