@@ -11,6 +11,7 @@ import base64
 import html
 import itertools
 import re
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -352,6 +353,24 @@ def reward_mode_findings(groups: figures.Groups) -> list[str]:
     return out
 
 
+def filmstrips(runs: list[RunData], out: Path) -> list[Block]:
+    """A section of the filmstrips ``mtbench render`` left in run folders (copied into ``out/figures``), if any."""
+    shown = [(k, run, strip) for k, run in enumerate(runs) for strip in run.filmstrips]
+    if not shown:
+        return []
+    blocks = [Block("h2", "Filmstrips"),
+              Block("p", "Frames across the last meta-test episode of some test tasks, from `mtbench render`: one "
+                         "replay of the meta-test protocol from each run's last checkpoint, with its own seeds (not the "
+                         "evaluation's episodes, so its returns are another sample). The videos of the whole adaptation "
+                         "runs are in each run folder's render/.")]
+    for k, run, strip in shown:
+        name = f"figures/filmstrip_r{k}_{strip.path.name}"
+        shutil.copyfile(strip.path, out / name)
+        blocks.append(Block("figure", f"{run.label}, seed {run.seed} ({run.path.name}): {strip.title}. "
+                                      f"Video: {run.path.name}/render/{strip.video}.", path=name))
+    return blocks
+
+
 # ---------------------------------------------------------------------------------------- render
 def to_markdown(blocks: list[Block]) -> str:
     lines = []
@@ -444,6 +463,7 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
         caption = figures.paths(setting, by_label, out / "figures" / f"{name}.png")
         if caption is not None:
             blocks.append(Block("figure", caption, path=f"figures/{name}.png"))
+    blocks += filmstrips(runs, out)
     blocks += [Block("h2", "Cost"), cost_table(runs)]
     blocks += [Block("h2", "Runs"),
                Block("table", header=("folder", "setting", "agent", "seed", "git commit"),

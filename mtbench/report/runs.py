@@ -27,6 +27,18 @@ class SkippedRun(UserWarning):
     """A run folder the report leaves out, and why."""
 
 
+RENDER_INDEX = "render/render.json"  # what ``mtbench render`` writes into a run folder (baselines/render.py)
+
+
+@dataclass(frozen=True)
+class Filmstrip:
+    """One filmstrip PNG of ``mtbench render``, its title and the video beside it."""
+
+    path: Path
+    title: str
+    video: str
+
+
 @dataclass
 class RunData:
     """One run folder: its config, its progress columns (float arrays, NaN where blank) and evaluations."""
@@ -44,6 +56,7 @@ class RunData:
     variant: str = ""  # the config fields that tell this run's agent from others of its algorithm and setting
     learned: dict | None = None  # the setting's learned-reference entry (references.py), where it has no oracle
     episodes: list[dict] = field(default_factory=list)  # episodes.jsonl's lines (mtbench.episodes); [] without it
+    filmstrips: list[Filmstrip] = field(default_factory=list)  # mtbench render's, from render/render.json
 
     @property
     def is_upper_bound(self) -> bool:
@@ -153,7 +166,8 @@ def load_run(path: str | Path) -> RunData:
         except json.JSONDecodeError as error:
             raise ValueError(f"references.json is not JSON ({error})") from None
     return RunData(path, str(config["algo"]), str(config["env"]), int(config["seed"]), str(config["preset"]),
-                   dict(config["config"]), progress, evals, references, notes, episodes=_read_episodes(path, notes))
+                   dict(config["config"]), progress, evals, references, notes, episodes=_read_episodes(path, notes),
+                   filmstrips=_read_filmstrips(path, notes))
 
 
 def _read_episodes(path: Path, notes: list[str]) -> list[dict]:
@@ -168,6 +182,24 @@ def _read_episodes(path: Path, notes: list[str]) -> list[dict]:
         return []
     notes.extend(read_notes)
     return lines
+
+
+def _read_filmstrips(path: Path, notes: list[str]) -> list[Filmstrip]:
+    """The filmstrips ``render/render.json`` lists, if the run was rendered; a corrupt index or a missing
+    file costs only those filmstrips, with a note."""
+    index = path / RENDER_INDEX
+    if not index.exists():
+        return []
+    try:
+        entries = json.loads(index.read_text())["tasks"]
+        found = [Filmstrip(index.parent / e["filmstrip"], str(e["title"]), str(e["video"])) for e in entries]
+    except (ValueError, KeyError, TypeError) as error:
+        notes.append(f"{RENDER_INDEX} is corrupt ({type(error).__name__}: {error}); its filmstrips are left out")
+        return []
+    missing = [f.path.name for f in found if not f.path.is_file()]
+    if missing:
+        notes.append(f"{RENDER_INDEX} names missing files {missing}; they are left out")
+    return [f for f in found if f.path.is_file()]
 
 
 def run_commit(run: RunData) -> str:
