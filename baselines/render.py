@@ -67,7 +67,10 @@ def default_every(cfg) -> int:
     return max(1, math.ceil(steps / MAX_FRAMES))
 
 
-def replay(algo, env, task: Task, seed: int, every: int) -> tuple[list[sampler.Trajectory], list[list[tuple[int, np.ndarray]]]]:
+Shots = list[tuple[int, np.ndarray]]  # (step, frame) pairs of one episode
+
+
+def replay(algo, env, task: Task, seed: int, every: int) -> tuple[list[sampler.Trajectory], list[Shots]]:
     """One adaptation run of the meta-test protocol on ``task`` in ``env`` (made with a render mode), filmed:
     its episodes' trajectories and, per episode, (step, frame) pairs."""
     cfg = algo.cfg
@@ -133,6 +136,34 @@ def _clear(out: Path) -> None:
     index.unlink()
 
 
+def fps_of(env, every: int) -> float:
+    """The video's frame rate: real time, the env's ``render_fps`` over the steps between frames."""
+    return env.unwrapped.metadata["render_fps"] / every
+
+
+def film_task(algo, env, task: Task, iteration: int, every: int, out: Path) -> dict:
+    """Replay ``task`` (seeded from the run seed, ``iteration`` and the task), write its video and filmstrip
+    into ``out``, and return its entry of the index."""
+    t0 = time.perf_counter()
+    reset_seed, gen_seed = _seeds(algo.seed, iteration, task)
+    algo.torch_gen = devices.generator(algo.device, gen_seed)
+    trajs, films = replay(algo, env, task, reset_seed, every)
+    name = f"test{task.index}_" + re.sub(r"[^A-Za-z0-9]+", "-", task.type)
+    video = film.write_video([frame for shots in films for _, frame in shots], out / name, fps_of(env, every))
+    last, final = films[-1], trajs[-1]
+    picks = sorted(set(np.linspace(0, len(last) - 1, min(FILMSTRIP_FRAMES, len(last))).round().astype(int)))
+    outcome = "" if final.success is None else (", success" if final.success else ", no success")
+    title = (f"{algo.env_id.removeprefix('mtbench/')} test task {task.index} ({task.type}: "
+             f"{describe(task, env.unwrapped.task_marks())}), {algo.name} at iteration {iteration}: "
+             f"episode {len(trajs)} of {len(trajs)} ({final.source} code), return {final.ret:.1f}{outcome}")
+    strip = film.filmstrip([last[i][1] for i in picks], [f"step {last[i][0]}" for i in picks],
+                           out / f"{name}_filmstrip.png", title)
+    return {"task_index": task.index, "task_type": task.type, "task": task.to_dict(), "title": title,
+            "video": video.name, "filmstrip": strip.name, "frames": sum(len(shots) for shots in films),
+            "episodes": [{"code": t.source, "steps": len(t), "return": t.ret, "success": t.success} for t in trajs],
+            "seconds": round(time.perf_counter() - t0, 2)}
+
+
 def render_run(plugin, run_dir: str | Path, out: str | Path | None = None, tasks: Sequence[int] | None = None, *,
                every: int | None = None, size: int = 240, device: str | None = None) -> dict:
     """Film the run's last checkpoint on ``tasks`` (test task indices) into ``out`` (default RUN_DIR/render);
@@ -149,40 +180,19 @@ def render_run(plugin, run_dir: str | Path, out: str | Path | None = None, tasks
         every = every or default_every(cfg)
         env = gym.make(algo.env_id, reward_mode=cfg.reward_mode, render_mode="rgb_array",
                        max_episode_steps=cfg.max_path_length, width=size, height=size)
+        index = {"iteration": iteration, "every": every, "fps": fps_of(env, every), "size": size,
+                 "format": film.video_format()}
         out = run_dir / "render" if out is None else Path(out)
         out.mkdir(parents=True, exist_ok=True)
         _clear(out)
-        fps = env.unwrapped.metadata["render_fps"] / every
-        entries = []
+        threads = torch.get_num_threads()
         torch.set_num_threads(1)  # acting one env: a thread is fastest, and leaves the machine's other cores alone
         try:
-            for task in chosen:
-                t0 = time.perf_counter()
-                reset_seed, gen_seed = _seeds(algo.seed, iteration, task)
-                algo.torch_gen = devices.generator(algo.device, gen_seed)
-                trajs, films = replay(algo, env, task, reset_seed, every)
-                name = f"test{task.index}_" + re.sub(r"[^A-Za-z0-9]+", "-", task.type)
-                video = film.write_video([frame for shots in films for _, frame in shots], out / name, fps)
-                last = films[-1]
-                picks = sorted(set(np.linspace(0, len(last) - 1, min(FILMSTRIP_FRAMES, len(last))).round().astype(int)))
-                final = trajs[-1]
-                outcome = "" if final.success is None else (", success" if final.success else ", no success")
-                title = (f"{algo.env_id.removeprefix('mtbench/')} test task {task.index} ({task.type}: "
-                         f"{describe(task, env.unwrapped.task_marks())}), {algo.name} at iteration {iteration}: "
-                         f"episode {len(trajs)} of {len(trajs)} ({final.source} code), return {final.ret:.1f}{outcome}")
-                strip = film.filmstrip([last[i][1] for i in picks], [f"step {last[i][0]}" for i in picks],
-                                       out / f"{name}_filmstrip.png", title)
-                entries.append({"task_index": task.index, "task_type": task.type, "task": task.to_dict(),
-                                "title": title, "video": video.name, "filmstrip": strip.name,
-                                "frames": sum(len(shots) for shots in films),
-                                "episodes": [{"code": t.source, "steps": len(t), "return": t.ret, "success": t.success}
-                                             for t in trajs],
-                                "seconds": round(time.perf_counter() - t0, 2)})
+            index["tasks"] = [film_task(algo, env, task, iteration, every, out) for task in chosen]
         finally:
+            torch.set_num_threads(threads)
             env.close()
     finally:
         algo.close()
-    index = {"iteration": iteration, "every": every, "fps": fps, "size": size, "format": film.video_format(),
-             "tasks": entries}
     (out / INDEX).write_text(json.dumps(index, indent=2, sort_keys=True) + "\n")
     return index

@@ -226,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", metavar="DIR", help="a run folder")
     p.add_argument("-o", "--out", help="the folder to write (default DIR/render, which mtbench report shows)")
     p.add_argument("--tasks", type=int, nargs="+", metavar="INDEX",
-                   help="test task indices (default: the tasks episodes.jsonl keeps, the first of each test type)")
+                   help="test task indices (default: the test tasks episodes.jsonl keeps)")
     p.add_argument("--every", type=int, help="film every k-th step (default: the smallest k giving at most 300 "
                    "frames per task)")
     p.add_argument("--size", type=int, default=240, help="frame width and height in pixels, even (default 240)")

@@ -359,10 +359,10 @@ def filmstrips(runs: list[RunData], out: Path) -> list[Block]:
     if not shown:
         return []
     blocks = [Block("h2", "Filmstrips"),
-              Block("p", "Frames across the last meta-test episode of some test tasks, from `mtbench render`: one "
-                         "replay of the meta-test protocol from each run's last checkpoint, with its own seeds (not the "
-                         "evaluation's episodes, so its returns are another sample). The videos of the whole adaptation "
-                         "runs are in each run folder's render/.")]
+              Block("p", "Frames across the last meta-test episode of some test tasks, from `mtbench render`: "
+                         "one replay of the meta-test protocol from each run's last checkpoint, with its own seeds "
+                         "(not the evaluation's episodes, so its returns are another sample). The videos of the "
+                         "whole adaptation runs are in each run folder's render/.")]
     for k, run, strip in shown:
         name = f"figures/filmstrip_r{k}_{strip.path.name}"
         shutil.copyfile(strip.path, out / name)

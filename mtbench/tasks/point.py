@@ -167,7 +167,8 @@ class PointEnv(TaskEnv):
         x, y = np.meshgrid(x, y)
         frame = np.empty((h, w, 3), np.uint8)
         frame[:] = _BACKGROUND
-        frame[(np.abs(x - 0.5 * np.round(x / 0.5)) < metres / 2) | (np.abs(y - 0.5 * np.round(y / 0.5)) < metres / 2)] = _GRID
+        grid = (np.abs(x - 0.5 * np.round(x / 0.5)) < metres / 2) | (np.abs(y - 0.5 * np.round(y / 0.5)) < metres / 2)
+        frame[grid] = _GRID
         marks = self.task_marks()
         if "goal" in marks:
             gx, gy = marks["goal"]

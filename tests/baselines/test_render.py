@@ -36,7 +36,7 @@ def test_render_writes_a_video_and_a_filmstrip_per_kept_task(wheel_run, capsys):
     assert "videos as MP4" in capsys.readouterr().out
     index = json.loads((wheel_run / "render" / render.INDEX).read_text())
     kept = [json.loads(line) for line in (wheel_run / "episodes.jsonl").read_text().splitlines()]
-    assert [t["task_index"] for t in index["tasks"]] == [line["task_index"] for line in kept if line["policy"] == "agent"]
+    assert [t["task_index"] for t in index["tasks"]] == [x["task_index"] for x in kept if x["policy"] == "agent"]
     assert index["every"] == 1 and index["fps"] == 20 and index["format"] == "mp4"
     for task in index["tasks"]:
         assert [e["code"] for e in task["episodes"]] == ["prior", "posterior"]
