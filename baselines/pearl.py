@@ -238,6 +238,13 @@ PRESETS: dict[str, dict] = {
     "fast": dict(num_iterations=60, num_initial_steps=400, num_train_steps_per_itr=500, meta_batch=8,
                  batch_size=128, embedding_batch_size=64, embedding_mini_batch_size=64, net_size=128,
                  num_evals=1, eval_every=2, num_threads=1),
+    # 'long': 'fast' for 6× the iterations (180k gradient steps), the most that fits in 90 minutes on
+    # one core of the 2-core AMX machine in bf16 (57 and 84 minutes a Wheel and a HalfCheetah run,
+    # two runs sharing the cores). The yardstick's budget: no shorter one lets known-task SAC reach
+    # 0.8 on every Wheel type, and this one does not either (baselines/README.md, "The yardstick's budget").
+    "long": dict(num_iterations=360, num_initial_steps=400, num_train_steps_per_itr=500, meta_batch=8,
+                 batch_size=128, embedding_batch_size=64, embedding_mini_batch_size=64, net_size=128,
+                 num_evals=1, eval_every=2, num_threads=1),
     # make demo's preset: the smallest that still draws learning curves, a few minutes per run.
     "demo": dict(num_iterations=20, num_initial_steps=200, num_train_steps_per_itr=300, meta_batch=8,
                  batch_size=64, embedding_batch_size=64, embedding_mini_batch_size=64, net_size=64,
@@ -256,12 +263,13 @@ PRESETS: dict[str, dict] = {
 # 7k steps (baselines/README.md).
 _FAST_WHEEL = dict(reward_scale=20.0, kl_lambda=0.1)
 PRESET_FAMILY_OVERRIDES: dict[tuple[str, str], dict] = {
-    (preset, env_id): _FAST_WHEEL for preset in ("fast", "demo")
+    (preset, env_id): _FAST_WHEEL for preset in ("fast", "long", "demo")
     for env_id in ("mtbench/WheelDir-v0", "mtbench/WheelGoal-v0", "mtbench/WheelDirGoal-v0")
 }
 # 'fast' on Meta-World evaluates 10 of its 100 (ML10: 250) test tasks, balanced over types, and as
 # many train tasks: all of them would cost 300k env steps (about 8 minutes here) per evaluation.
-PRESET_FAMILY_OVERRIDES.update({("fast", info.id): dict(num_eval_tasks=10) for info in mtbench.list_envs("metaworld")})
+PRESET_FAMILY_OVERRIDES.update({(preset, info.id): dict(num_eval_tasks=10) for preset in ("fast", "long")
+                                for info in mtbench.list_envs("metaworld")})
 
 
 def _parse(name: str, kind, text: str):

@@ -152,10 +152,12 @@ def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 200
     if supervised_steps == 0:
         return
     tasks = [t for t in algo.train_tasks if "goal" in t.params]
-    held_out, train, constant = supervised_goal_error(algo, cfg, tasks, rng, steps=supervised_steps)
+    errors = np.array([supervised_goal_error(algo, cfg, tasks, rng, steps=supervised_steps) for _ in range(3)])
+    (held_out, train, constant), low, high = errors.mean(0), errors.min(0), errors.max(0)
     print(f"- a fresh encoder of this shape trained supervised to output the goal ({supervised_steps} steps, "
-          f"{int(0.8 * len(tasks))} of {len(tasks)} 'goal' train tasks): squared error {train:.3f} on them, "
-          f"{held_out:.3f} on the others (the constant guess: {constant:.3f})")
+          f"{int(0.8 * len(tasks))} of {len(tasks)} 'goal' train tasks; the mean [range] of 3 initialisations): "
+          f"squared error {train:.3f} [{low[1]:.3f}, {high[1]:.3f}] on them, {held_out:.3f} [{low[0]:.3f}, "
+          f"{high[0]:.3f}] on the others (the constant guess: {constant:.3f})")
 
 
 def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int = 2000,
@@ -171,10 +173,12 @@ def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int
         return torch.as_tensor(np.stack([encoder_input({k: v[j] for k, v in replay.items()},
                                                        cfg.use_next_obs_in_context) for j in range(len(rows))]))
 
-    generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    seed = int(rng.integers(2**31))
     width = algo.agent.encoder.net.weights[0].shape[1]
-    encoder = ContextEncoder(width, (cfg.encoder_size,) * 3, cfg.latent_size, generator)
-    head = torch.nn.Linear(cfg.latent_size, goals.shape[1])
+    encoder = ContextEncoder(width, (cfg.encoder_size,) * 3, cfg.latent_size, torch.Generator().manual_seed(seed))
+    with torch.random.fork_rng():  # torch's Linear initialises from the global generator
+        torch.manual_seed(seed)
+        head = torch.nn.Linear(cfg.latent_size, goals.shape[1])
     opt = torch.optim.Adam(list(encoder.parameters()) + list(head.parameters()), lr=lr)
     for _ in range(steps):
         rows = rng.choice(n_train, min(16, n_train))

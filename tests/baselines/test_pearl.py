@@ -1,3 +1,5 @@
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 import torch
@@ -267,3 +269,10 @@ def test_each_tasks_buffers_hold_only_that_tasks_transitions():
         assert checked > len(algo.train_tasks)
     finally:
         algo.close()
+
+
+def test_long_is_fast_for_six_times_the_iterations():
+    for env_id in ("mtbench/WheelDirGoal-v0", "mtbench/HalfCheetahForwardBackward-v0", "mtbench/MetaWorldReachPush-v0"):
+        fast, long = asdict(make_config(env_id, "fast")), asdict(make_config(env_id, "long"))
+        assert {k for k in fast if fast[k] != long[k]} == {"num_iterations"}
+        assert long["num_iterations"] == 6 * fast["num_iterations"]

@@ -34,6 +34,7 @@ def positions(kind: str, n_tasks: int, n: int, gen: torch.Generator) -> torch.Te
 
 def main() -> None:
     torch.set_num_threads(1)
+    torch.manual_seed(0)  # the read-out's initialisation (torch's Linear draws from the global generator)
     gen = torch.Generator().manual_seed(1)
     for kind in ("cloud 0.14", "cloud 1.5", "1 path", "2 paths"):
         pool = goals_of(120, gen)
