@@ -262,7 +262,8 @@ def learned_notes(groups: figures.Groups) -> list[str]:
         seeds = ", ".join(map(str, prov["seeds"]))
         note = (f"{setting} has no scripted oracle: its scores are normalised per task type with the learned "
                 f"reference of {Path(entry['path']).name}, (R − random)/(learned − random), where 'learned' is "
-                f"{prov['agent']}'s mean final test return at preset {prov['preset']} (seeds {seeds}; runs "
+                f"{prov['agent']}'s mean final test return at preset {prov['preset']}, after {prov['iteration'] + 1} "
+                f"iterations (seeds {seeds}; runs "
                 f"{', '.join(prov['runs'])}; commit {', '.join(c[:10] for c in prov['commits'])}; built {prov['date']}) "
                 f"and 'random' a seeded random policy's return on the same test tasks: {refs}. It is not an oracle: "
                 f"1 is what the agent told the task reached, not a solution of the task.")
