@@ -21,11 +21,15 @@ scene (``_draw_task``, with :func:`draw_disk` and :func:`draw_arrow`): such geom
 frame alone, never in the model, so physics and observations cannot change with rendering. The
 camera is a model camera's name, -1 (the free camera) or a ``mujoco.MjvCamera``
 (:func:`follow_camera`: a view that tracks a body and adds nothing to the model either).
+The renderer and its EGL context are released on ``close()``, when the env is garbage-collected
+and at interpreter exit, whichever comes first, with no traceback (a test runs a script that
+never closes its env).
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from importlib import resources
 
 import mujoco
@@ -170,6 +174,10 @@ class MujocoEnv(TaskEnv):
                                f"{self.metadata['render_modes']}")
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+            # Closed when the env is, when it is collected, or at interpreter exit before the modules
+            # go: left to the Renderer's own __del__, an env never closed would free its EGL context
+            # after MuJoCo's EGL module is gone and print a traceback.
+            self._renderer_finalizer = weakref.finalize(self, self._renderer.close)
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self._shadows
             if self.render_mode == "depth_array":
                 self._renderer.enable_depth_rendering()
@@ -183,6 +191,6 @@ class MujocoEnv(TaskEnv):
 
     def close(self):
         if self._renderer is not None:
-            self._renderer.close()
+            self._renderer_finalizer()
             self._renderer = None
         super().close()

@@ -1,3 +1,7 @@
+import os
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -54,6 +58,34 @@ def test_depth_rendering():
         assert depth.shape == (32, 32) and np.all(np.isfinite(depth))
     finally:
         env.close()
+
+
+_UNCLOSED = """
+import gc, gymnasium as gym, mtbench
+kept = gym.make("mtbench/WheelGoal-v0", render_mode="rgb_array", width=32, height=32)
+kept.reset(seed=0)
+kept.render()  # never closed: released at interpreter exit
+dropped = gym.make("mtbench/AntGoal-v0", render_mode="rgb_array", width=32, height=32)
+dropped.reset(seed=0)
+dropped.render()
+renderer = dropped.unwrapped._renderer
+del dropped
+gc.collect()
+assert renderer._gl_context is None, "a collected env released its renderer"
+"""
+
+
+def test_an_env_never_closed_renders_and_exits_cleanly():
+    probe = gym.make("mtbench/WheelGoal-v0", render_mode="rgb_array", width=8, height=8)
+    probe.reset(seed=0)
+    try:
+        _render_or_skip(probe)
+    finally:
+        probe.close()
+    result = subprocess.run([sys.executable, "-c", _UNCLOSED], capture_output=True, text=True,
+                            env={**os.environ, "MUJOCO_GL": "egl"})
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
 
 
 @pytest.mark.filterwarnings("ignore:.*render_mode.*not in the possible render_modes")
