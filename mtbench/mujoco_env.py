@@ -28,8 +28,10 @@ never closes its env).
 
 from __future__ import annotations
 
+import atexit
 import math
 import weakref
+from collections.abc import Callable
 from importlib import resources
 
 import mujoco
@@ -45,6 +47,29 @@ assert _DIVERGENCE_WARNINGS.stop - _DIVERGENCE_WARNINGS.start == len(_NO_DIVERGE
 
 GOAL_RGBA = (0.2, 0.8, 0.3, 0.6)  # the Wheel's goal_marker colour, so every family shows a goal alike
 DIRECTION_RGBA = (0.2, 0.5, 0.9, 0.8)  # the Wheel's dir_marker colour
+
+
+def released_renderer(owner, model: mujoco.MjModel, height: int, width: int) -> tuple[mujoco.Renderer, Callable[[], None]]:
+    """A ``mujoco.Renderer`` and the function that closes it now. It is also closed when ``owner`` is
+    garbage-collected, and at interpreter exit before MuJoCo's EGL teardown (:func:`close_before_egl_exits`):
+    left to the Renderer's own ``__del__``, an env never closed frees its EGL context after MuJoCo's EGL
+    module is gone and prints a traceback at exit."""
+    renderer = mujoco.Renderer(model, height, width)
+    finalizer = weakref.finalize(owner, renderer.close)
+    close_before_egl_exits(finalizer)
+
+    def release() -> None:
+        atexit.unregister(finalizer)
+        finalizer()
+    return renderer, release
+
+
+def close_before_egl_exits(close: Callable[[], None]) -> None:
+    """Run ``close`` at interpreter exit, before MuJoCo terminates its EGL display. atexit runs the
+    last-registered callback first, and MuJoCo registers its ``eglTerminate`` when it makes its first
+    context, so this is called after a context is made: it moves ``close`` to the end of the queue."""
+    atexit.unregister(close)
+    atexit.register(close)
 
 
 def draw_disk(scene: mujoco.MjvScene, xy: tuple[float, float], radius: float, rgba: tuple[float, ...],
@@ -173,11 +198,7 @@ class MujocoEnv(TaskEnv):
             raise RuntimeError(f"render() needs a render_mode; make the env with render_mode in "
                                f"{self.metadata['render_modes']}")
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self._height, self._width)
-            # Closed when the env is, when it is collected, or at interpreter exit before the modules
-            # go: left to the Renderer's own __del__, an env never closed would free its EGL context
-            # after MuJoCo's EGL module is gone and print a traceback.
-            self._renderer_finalizer = weakref.finalize(self, self._renderer.close)
+            self._renderer, self._release_renderer = released_renderer(self, self.model, self._height, self._width)
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self._shadows
             if self.render_mode == "depth_array":
                 self._renderer.enable_depth_rendering()
@@ -191,6 +212,6 @@ class MujocoEnv(TaskEnv):
 
     def close(self):
         if self._renderer is not None:
-            self._renderer_finalizer()
+            self._release_renderer()
             self._renderer = None
         super().close()

@@ -61,10 +61,13 @@ def test_depth_rendering():
 
 
 _UNCLOSED = """
-import gc, gymnasium as gym, mtbench
-kept = gym.make("mtbench/WheelGoal-v0", render_mode="rgb_array", width=32, height=32)
-kept.reset(seed=0)
-kept.render()  # never closed: released at interpreter exit
+import gc, tempfile, weakref
+weakref.finalize(tempfile, print, "", end="")  # a finalizer made before any renderer, as libraries do
+import gymnasium as gym, mtbench
+for env_id in ("mtbench/WheelGoal-v0", "mtbench/DMCWalker-v0", "mtbench/MetaWorldReachPush-v0"):
+    kept = gym.make(env_id, render_mode="rgb_array")
+    kept.reset(seed=0)
+    kept.render()  # never closed: released at interpreter exit
 dropped = gym.make("mtbench/AntGoal-v0", render_mode="rgb_array", width=32, height=32)
 dropped.reset(seed=0)
 dropped.render()

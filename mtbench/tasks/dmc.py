@@ -89,6 +89,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from mtbench.mujoco_env import released_renderer
 from mtbench.task import Task, TaskDistribution, fixed_task
 from mtbench.task_env import TaskEnv, family_options
 
@@ -197,12 +198,13 @@ class DMCEnv(TaskEnv):
         if self.render_mode is None:
             raise RuntimeError("render() needs a render_mode; make the env with render_mode='rgb_array'")
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.physics.model.ptr, self._height, self._width)
+            self._renderer, self._release_renderer = released_renderer(self, self.physics.model.ptr, self._height,
+                                                                       self._width)
         self._renderer.update_scene(self.physics.data.ptr, camera=0 if self.physics.model.ncam else -1)
         return self._renderer.render()
 
     def close(self):
         if self._renderer is not None:
-            self._renderer.close()
+            self._release_renderer()
             self._renderer = None
         super().close()

@@ -186,11 +186,13 @@ import os
 import pickle
 import threading
 import warnings
+import weakref
 from pathlib import Path
 
 import numpy as np
 from gymnasium import spaces
 
+from mtbench.mujoco_env import close_before_egl_exits
 from mtbench.task import Task, TaskDistribution, TaskType
 from mtbench.task_env import TaskEnv, family_options
 
@@ -343,6 +345,11 @@ class _Pool:
     and at most ``IDLE_PER_TYPE`` idle ones per type, not 16 × 50. Reuse is safe: Meta-World
     resets an env's whole state (MuJoCo data, hand, objects, goal) from its task at every reset,
     which is how its own benchmarks use one env per class.
+
+    Every env it made and that is still alive is closed at interpreter exit, before MuJoCo's EGL
+    teardown (``MetaWorldEnv.render`` queues :meth:`close_all` for it): a rendering Meta-World env left
+    to its own ``__del__`` would free its EGL context after MuJoCo's EGL module is gone and print a
+    traceback.
     """
 
     IDLE_PER_TYPE = 2
@@ -350,13 +357,20 @@ class _Pool:
     def __init__(self):
         self._idle: dict[tuple, list] = {}
         self._lock = threading.Lock()
+        self._made: weakref.WeakSet = weakref.WeakSet()
 
     def take(self, key: tuple, make):
         with self._lock:
             idle = self._idle.get(key)
             if idle:
                 return idle.pop()
-        return make()
+        env = make()
+        self._made.add(env)
+        return env
+
+    def close_all(self) -> None:
+        for env in list(self._made):
+            env.close()
 
     def give(self, key: tuple, env) -> None:
         with self._lock:
@@ -448,7 +462,9 @@ class MetaWorldEnv(TaskEnv):
     def render(self):
         if self.render_mode is None:
             raise RuntimeError("render() needs a render_mode; make the env with render_mode='rgb_array'")
-        return self._mw.render()
+        frame = self._mw.render()
+        close_before_egl_exits(_POOL.close_all)  # gymnasium makes the EGL context at the first render
+        return frame
 
     def close(self):
         if self._mw is not None:
