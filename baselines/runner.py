@@ -28,8 +28,10 @@ evaluates); its config has ``keep_episodes_per_type`` and ``keep_episodes_every`
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import fcntl
 import importlib.metadata
 import io
 import json
@@ -51,6 +53,7 @@ from mtbench import episodes
 from mtbench.rollout import episode_return, random_policy, recorded_episode
 
 CHECKPOINT = "checkpoints/last.pt"
+LOCK = "train.lock"  # held while a process trains the run (see locked)
 FIXED_COLUMNS = ["iteration", "env_steps", "grad_steps", "time_total_s", "time_collect_s", "time_train_s",
                  "time_eval_s", "return_train", "return_test"]
 PACKAGES = ["mtbench", "numpy", "gymnasium", "mujoco", "torch"]
@@ -331,9 +334,36 @@ def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str |
     run_dir = Path(out)
     used = _device_used(cfg)  # before anything is written: no CUDA device is an error, not a half-made folder
     if not resume:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    with locked(run_dir):
+        return _train(algorithm_cls, cfg, env_id=env_id, seed=seed, preset=preset, run_dir=run_dir, resume=resume,
+                      stat_names=stat_names, progress_bar=progress_bar, used=used)
+
+
+@contextlib.contextmanager
+def locked(run_dir: Path):
+    """Hold the run folder's lock (``train.lock``, an flock the OS drops when the process ends, however it
+    ends) for the body; a RunError if another process holds it, before anything is read or written."""
+    with open(run_dir / LOCK, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            raise RunError(f"{run_dir} is in use by another mtbench train (pid {holder}); wait for it to end, "
+                           "or pass another --out") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        yield
+
+
+def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: Path, resume: bool,
+           stat_names: list[str], progress_bar: bool, used) -> Path:
+    if not resume:
         if (run_dir / "config.json").exists():
             raise RunError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
-        run_dir.mkdir(parents=True, exist_ok=True)
         config = {"algo": algorithm_cls.name, "env": env_id, "seed": seed, "preset": preset,
                   "config": dataclasses.asdict(cfg), "versions": _versions(), "git_commit": _git_commit()}
         if used is not None:

@@ -333,3 +333,37 @@ def test_a_run_folder_without_the_device_field_resumes_on_the_cpu(tmp_path, monk
     algo.close()
     pearl.plugin.evaluate(run)
     assert iteration == 2 and set(asked) == {"cpu"}, asked
+
+
+def test_a_run_folder_in_use_is_refused_and_nothing_is_written(tmp_path, capsys):
+    out = tmp_path / "run"
+    smoke(out, iterations=1)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with runner.locked(out):  # as a process that is training it would hold it
+        assert main(["train", "--resume", str(out)]) == 2
+        assert f"{out} is in use by another mtbench train (pid {os.getpid()})" in capsys.readouterr().err
+        fresh = tmp_path / "fresh"
+        fresh.mkdir()
+        with runner.locked(fresh):
+            assert main(["train", "pearl", "--env", ENV, "--preset", "smoke", "--out", str(fresh)]) == 2
+        assert not (fresh / "config.json").exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    assert main(["train", "--resume", str(out), "--set", "num_iterations=2"]) == 0  # free again
+
+
+def test_the_lock_goes_with_a_killed_process(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pathlib import Path; "
+                               "from baselines import runner\nwith runner.locked(Path(sys.argv[1])):\n"
+                               "    print('held', flush=True); time.sleep(60)", str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(runner.RunError, match="in use by another mtbench train"):
+            with runner.locked(out):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with runner.locked(out):  # SIGKILL released it
+        pass
