@@ -116,6 +116,16 @@ def _run_algo(run_dir: str) -> str:
 
 
 def _train(args: argparse.Namespace) -> int:
+    try:
+        return _train_or_resume(args)
+    except KeyboardInterrupt:  # Ctrl-C: every file is whole (atomic checkpoint, rows resume trims), so say how to go on
+        run_dir = args.resume or args.out
+        print(f"\nmtbench: interrupted; {run_dir} keeps its last checkpoint, and the run goes on from there with: "
+              f"mtbench train --resume {run_dir}", file=sys.stderr)
+        return 130
+
+
+def _train_or_resume(args: argparse.Namespace) -> int:
     if args.resume:
         if args.algo or args.env or args.out:
             raise ValueError("--resume DIR takes no ALGO, --env or --out: the run's config.json has them")

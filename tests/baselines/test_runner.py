@@ -367,3 +367,27 @@ def test_the_lock_goes_with_a_killed_process(tmp_path):
         holder.wait()
     with runner.locked(out):  # SIGKILL released it
         pass
+
+
+def test_ctrl_c_says_how_to_resume_and_the_resumed_run_is_whole(tmp_path):
+    reference = smoke(tmp_path / "reference", iterations=6)
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "mtbench.cli", "train", "pearl", "--env", ENV, "--preset", "smoke",
+                             "--seed", "0", "--out", str(out), "--set", "num_iterations=6"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        progress = out / "progress.csv"
+        if progress.exists() and len(progress.read_text().splitlines()) > 2:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the run ended before the interrupt reached it")
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert f"mtbench train --resume {out}" in stderr
+    assert main(["train", "--resume", str(out)]) == 0
+    assert rows(out) == rows(reference)
+    assert evals(out) == evals(reference)
