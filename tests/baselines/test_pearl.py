@@ -33,11 +33,11 @@ def test_set_overrides_and_their_errors():
         make_config("mtbench/PointDir-v0", "fast", {"meta_batch": "0"})
     with pytest.raises(ValueError, match=r"precision 'fp8' is not one of \('fp32', 'bf16'\)"):
         make_config("mtbench/PointDir-v0", "fast", {"precision": "fp8"})
-    with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['demo', 'fast', 'paper', 'smoke'\]"):
+    with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['demo', 'fast', 'long', 'paper', 'smoke'\]"):
         make_config("mtbench/PointDir-v0", "quick")
     with pytest.raises(ValueError, match="unknown mtbench id"):
         make_config("mtbench/Nope-v0")
-    assert set(PRESETS) == {"paper", "fast", "demo", "smoke"}
+    assert set(PRESETS) == {"paper", "fast", "long", "demo", "smoke"}
 
 
 def test_losses_are_zero_where_they_must_be():
