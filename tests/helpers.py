@@ -1,6 +1,9 @@
-"""Shared test helpers: hand-made tasks, task-feature blocks, rollouts, a strict check_env, docstring tables."""
+"""Shared test helpers: hand-made tasks, task-feature blocks, rollouts, a strict check_env, docstring tables,
+a fresh interpreter that must not import the agents."""
 
 import re
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -87,3 +90,11 @@ def observation_tables(doc: str) -> dict[int, int]:
         assert indices == list(range(len(indices))), f"observation table indices are not 0..n-1: {indices}"
         tables[int(declared)] = len(indices)
     return tables
+
+
+def run_importing_none_of(code: str, modules: tuple[str, ...] = ("torch",)) -> None:
+    """Run ``code`` in a fresh interpreter and fail if it raised or imported any of ``modules`` (mtbench and
+    its reports never import torch or the agents)."""
+    check = (f"\nimport sys\nloaded = [m for m in {list(modules)!r} if m in sys.modules]\n"
+             "assert not loaded, f'imported {loaded}'\n")
+    subprocess.run([sys.executable, "-c", code + check], check=True)

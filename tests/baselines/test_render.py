@@ -52,7 +52,8 @@ def test_a_new_render_replaces_the_last_and_bad_arguments_are_clear_errors(wheel
     folder = wheel_run / "render"
     assert sorted(p.name for p in folder.iterdir()) == ["render.json", "test3_goal.mp4", "test3_goal_filmstrip.png"]
     # Per episode: the reset, steps 6, 12 and 18, and the last step, 20.
-    assert video_props(folder / "test3_goal.mp4") == ((32, 32), pytest.approx(20 / 6, abs=0.01), 10)  # real time
+    # The video plays at the simulation's speed (20 steps a second, one frame every 6th): not wall-clock time.
+    assert video_props(folder / "test3_goal.mp4") == ((32, 32), pytest.approx(20 / 6, abs=0.01), 10)
     capsys.readouterr()
     for argv, message in [(["--tasks", "2", "30"], rf"--tasks \[30\]: {ENV} has test tasks 0 to 29"),
                           (["--size", "63"], "--size must be an even number of pixels, at least 16, got 63"),

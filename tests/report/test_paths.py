@@ -2,14 +2,13 @@
 
 import json
 import math
-import subprocess
-import sys
 import warnings
 
 import pytest
 
 from mtbench.report import SkippedRun, load_runs, make_report
 from mtbench.report.figures import end_distance, kept_lines, miss_notes
+from tests.helpers import run_importing_none_of
 from tests.report.test_report import write_run
 
 GOAL = (1.0, 0.0)
@@ -118,11 +117,8 @@ def test_bodies_without_a_plane_get_no_panel(tmp_path):
 
 
 def test_the_report_reads_the_file_without_torch_or_the_agents(with_paths, tmp_path):
-    code = ("import sys\n"
-            "from mtbench.report import make_report\n"
-            f"make_report([{str(with_paths)!r}], {str(tmp_path / 'out')!r})\n"
-            "assert 'torch' not in sys.modules and 'baselines' not in sys.modules, 'the report imported an agent'\n")
-    subprocess.run([sys.executable, "-c", code], check=True)
+    run_importing_none_of("from mtbench.report import make_report\n"
+                          f"make_report([{str(with_paths)!r}], {str(tmp_path / 'out')!r})\n", ("torch", "baselines"))
     assert list((tmp_path / "out" / "figures").glob("paths_*.png"))
 
 

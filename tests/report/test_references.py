@@ -12,6 +12,7 @@ from mtbench.report.build import findings, group, score_matrix, yardstick
 from mtbench.report.references import (attach, build_learned_references, default_path, load_learned_references,
                                        main as references_main, write_learned_references)
 from mtbench.rollout import episode_return, random_policy
+from tests.helpers import run_importing_none_of
 from tests.report.test_report import write_run
 
 ENV = "mtbench/HalfCheetahForwardBackward-v0"  # no scripted oracle; test tasks 0 'forward', 1 'backward'
@@ -185,11 +186,6 @@ def test_a_table_missing_a_type_of_the_runs_is_an_error(cheetah, table):
 
 
 def test_building_and_reading_references_imports_no_torch(cheetah, tmp_path):
-    import subprocess
-    import sys
-
-    code = ("import sys\n"
-            "from mtbench.report.references import build_learned_references, write_learned_references\n"
-            f"write_learned_references({str(tmp_path / 't.json')!r}, build_learned_references([{str(cheetah / 'kt')!r}]))\n"
-            "assert 'torch' not in sys.modules, 'mtbench imported torch'\n")
-    subprocess.run([sys.executable, "-c", code], check=True)
+    run_importing_none_of("from mtbench.report.references import build_learned_references, write_learned_references\n"
+                          f"write_learned_references({str(tmp_path / 't.json')!r}, "
+                          f"build_learned_references([{str(cheetah / 'kt')!r}]))\n")
