@@ -391,3 +391,17 @@ def test_ctrl_c_says_how_to_resume_and_the_resumed_run_is_whole(tmp_path):
     assert main(["train", "--resume", str(out)]) == 0
     assert rows(out) == rows(reference)
     assert evals(out) == evals(reference)
+
+
+def test_ctrl_c_while_a_file_is_written_waits_for_the_whole_file(tmp_path):
+    path = tmp_path / "checkpoints" / "last.pt"
+
+    def write(f):
+        f.write(b"first half, ")
+        os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C would, in the middle of torch.save
+        f.write(b"second half")
+
+    with pytest.raises(KeyboardInterrupt):
+        runner._atomic_write_bytes(path, write)
+    assert path.read_bytes() == b"first half, second half"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
