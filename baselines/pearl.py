@@ -154,12 +154,19 @@ class PEARLConfig:
     """Not oyster's (0 is PEARL): weight of an auxiliary encoder loss, the squared error of a linear read-out of
     the posterior mean against the task's features (``TaskDistribution.task_features``), the belief supervision
     of Humplik et al. 2019. Privileged at meta-training only: meta-test inference is unsupervised as ever."""
+    prior_actions: str = "policy"
+    """Not oyster's ('policy' is PEARL): what acts in the episodes whose code comes from the prior, at collection
+    (``num_initial_steps``, ``num_steps_prior``) and in the first ``num_exp_traj_eval`` meta-test episodes.
+    'policy': the policy given z from the prior (PEARL's posterior sampling). 'uniform': uniform random actions,
+    the simplest exploration policy decoupled from the task policy (DREAM, Liu et al. 2021, decouples them with a
+    learned one); the encoder then learns from, and infers from, those episodes. Posterior episodes are the policy's."""
 
     def __post_init__(self):
         check_config(self)
 
 
 PRECISIONS = ("fp32", "bf16")
+PRIOR_ACTIONS = ("policy", "uniform")
 
 
 def check_config(cfg: PEARLConfig) -> None:
@@ -178,6 +185,8 @@ def check_config(cfg: PEARLConfig) -> None:
             raise ValueError(f"{name} must be a non-negative int, got {value!r}")
     if cfg.precision not in PRECISIONS:
         raise ValueError(f"precision {cfg.precision!r} is not one of {PRECISIONS}")
+    if cfg.prior_actions not in PRIOR_ACTIONS:
+        raise ValueError(f"prior_actions {cfg.prior_actions!r} is not one of {PRIOR_ACTIONS}")
     devices.check_device(cfg.device)
     if cfg.reward_mode not in mtbench.REWARD_MODES:
         raise ValueError(f"reward_mode {cfg.reward_mode!r} is not one of {mtbench.REWARD_MODES}")
@@ -572,6 +581,11 @@ class PEARL:
         return agent, Optimizers.create(agent, self.cfg)
 
     # The sampler's agent interface: a code is z, a tensor on the device.
+    @property
+    def prior_actions(self) -> str:
+        """What acts in prior-z trajectories ('policy' or 'uniform'; ``PEARLConfig.prior_actions``)."""
+        return self.cfg.prior_actions
+
     def prior_codes(self, n: int) -> torch.Tensor:
         shape = (n, self.cfg.latent_size)
         mu, var = torch.zeros(shape, device=self.device), torch.ones(shape, device=self.device)

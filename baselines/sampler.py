@@ -19,7 +19,10 @@ PEARL's z with its graph structure), a context a dict of transition arrays ("obs
 task's current code (Modular PEARL anneals its structure onward from it); while collecting it is
 None (a fresh code from the posterior, as oyster's ``infer_posterior``). An agent that is told
 the task (``told_task = True``: known-task SAC, the upper bound) instead gives every sub-env its
-code once, ``task_codes(tasks)``, and keeps it: there is nothing to infer. Sub-envs that have finished their quota keep stepping (the vector env
+code once, ``task_codes(tasks)``, and keeps it: there is nothing to infer. An agent whose
+``prior_actions`` is "uniform" (PEARL's config field of that name) acts uniformly at random, within
+the action space, in every trajectory whose code came from the prior; the draws come from the
+rollout's seed, so such rollouts are as reproducible as the others. Sub-envs that have finished their quota keep stepping (the vector env
 steps all of them) and their data is dropped.
 
 :func:`evaluate` can also keep whole episodes of some tasks (``keep``): each trajectory then
@@ -94,6 +97,9 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
     told = getattr(agent, "told_task", False)
     codes = agent.task_codes(padded) if told else agent.prior_codes(vec.num_envs)
     keep = sorted(set(keep))
+    uniform_prior = not told and getattr(agent, "prior_actions", "policy") == "uniform"
+    explore_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    low, high = vec.single_action_space.low, vec.single_action_space.high
     finished = [[] for _ in range(n)]
     current = [Trajectory(code=codes[i].clone(), source="told" if told else "prior") for i in range(n)]
     for i, pose in zip(keep, vec.body_poses(keep)):
@@ -101,6 +107,10 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
     active = [True] * n
     while any(active):
         actions = agent.act(obs, codes, deterministic)
+        if uniform_prior:
+            exploring = [i for i in range(n) if active[i] and current[i].source == "prior"]
+            if exploring:
+                actions[exploring] = low + (high - low) * explore_rng.random((len(exploring), len(low)))
         next_obs, rewards, terminated, truncated, infos = vec.step(actions)
         going_on = []
         for i in range(n):

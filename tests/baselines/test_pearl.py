@@ -33,6 +33,10 @@ def test_set_overrides_and_their_errors():
         make_config("mtbench/PointDir-v0", "fast", {"meta_batch": "0"})
     with pytest.raises(ValueError, match=r"precision 'fp8' is not one of \('fp32', 'bf16'\)"):
         make_config("mtbench/PointDir-v0", "fast", {"precision": "fp8"})
+    with pytest.raises(ValueError, match=r"prior_actions 'random' is not one of \('policy', 'uniform'\)"):
+        make_config("mtbench/PointDir-v0", "fast", {"prior_actions": "random"})
+    assert make_config("mtbench/PointDir-v0", "fast", {"prior_actions": "uniform"}).prior_actions == "uniform"
+    assert make_config("mtbench/PointDir-v0").prior_actions == "policy"  # PEARL's posterior sampling
     with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['demo', 'fast', 'long', 'paper', 'smoke'\]"):
         make_config("mtbench/PointDir-v0", "quick")
     with pytest.raises(ValueError, match="unknown mtbench id"):

@@ -114,3 +114,34 @@ def test_collect_gives_whole_trajectories_until_the_quota(vec):
         sampler.collect(vec, agent, tasks, 10, 0, posterior=True)
     with pytest.raises(ValueError, match="4 tasks for a vector env of 3"):
         sampler.collect(vec, agent, tasks + tasks[:1], 10, 0)
+
+
+class UniformPriorAgent(CountingAgent):
+    """CountingAgent whose prior-code trajectories act uniformly at random (PEARL's prior_actions='uniform')."""
+
+    prior_actions = "uniform"
+
+
+def test_uniform_prior_actions_replace_the_policy_only_in_prior_trajectories():
+    vec = gym.make_vec("mtbench/WheelDirGoal-v0", num_envs=3, max_episode_steps=25)
+    try:
+        tasks = list(vec.task_distribution.test_tasks[:2])
+        runs = [sampler.evaluate(vec, UniformPriorAgent(2), tasks, num_episodes=3, num_exp_traj_eval=2, seed=s,
+                                 keep=[0, 1]) for s in (3, 3, 4)]
+        policy = sampler.evaluate(vec, CountingAgent(2), tasks, num_episodes=3, num_exp_traj_eval=2, seed=3)
+        assert [r[0] for r in runs[0]] == [r[0] for r in runs[1]]  # the draws come from the rollout's seed
+        assert [r[0][:2] for r in runs[0]] != [r[0][:2] for r in runs[2]]
+        for uniform, fixed in zip(runs[0], policy):
+            # the posterior episode is the policy's, from the same start: the same return as the policy's own
+            assert uniform[0][2] == pytest.approx(fixed[0][2])
+            assert [ep["code"] for ep in uniform[3]["episodes"]] == ["prior", "prior", "posterior"]
+            assert uniform[0][:2] != pytest.approx(fixed[0][:2])
+        collected = sampler.collect(vec, UniformPriorAgent(2), tasks, num_steps=50, seed=0)
+        low, high = vec.single_action_space.low, vec.single_action_space.high
+        for trajs in collected:
+            actions = np.concatenate([t["actions"] for t in trajs])
+            assert ((actions >= low) & (actions <= high)).all()
+            assert len(np.unique(actions[:, 0])) == len(actions)  # not the policy's constant action
+            assert actions[:, 0].min() < -0.5 and actions[:, 0].max() > 0.5  # spread over the box
+    finally:
+        vec.close()
