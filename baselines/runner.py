@@ -1,7 +1,8 @@
 """The training loop around an algorithm: run folder, progress.csv, eval.jsonl, checkpoints, resume.
 
 A run folder holds (DESIGN.md "Runs"): ``config.json`` (algo, env, seed, preset, every config
-field, package versions, the git commit), ``progress.csv`` (one row per iteration),
+field, the tasks it trains and evaluates on (``tasks``: :func:`task_record`), package versions,
+the git commit), ``progress.csv`` (one row per iteration),
 ``eval.jsonl`` (one line per evaluated task), ``references.json`` (the oracle and random returns
 of the test tasks that the normalised score uses), ``episodes.jsonl`` (the kept meta-test episodes
 of a few test tasks, and the oracle's on the same tasks: :mod:`mtbench.episodes`) and
@@ -22,8 +23,8 @@ An algorithm is a class with ``name``, ``__init__(env_id, cfg, seed)``, ``iterat
 dict`` (collect and train; timings and ``loss_*``/other stats), ``evaluate(it, keep_episodes) ->
 list[dict]`` (with ``keep_episodes``, the kept tasks' records carry their ``episodes.jsonl`` line
 as ``"episodes"``), ``state_dict()``, ``load_state_dict()``, ``close()``, ``env_steps``,
-``grad_steps``, ``dist`` (the task distribution) and ``eval_test_tasks`` (the test tasks it
-evaluates); its config has ``keep_episodes_per_type`` and ``keep_episodes_every``.
+``grad_steps``, ``dist`` (the task distribution), ``train_tasks``, and ``eval_train_tasks`` and
+``eval_test_tasks`` (the tasks it evaluates); its config has ``keep_episodes_per_type`` and ``keep_episodes_every``.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ import mtbench
 from baselines import devices
 from mtbench import episodes
 from mtbench.rollout import episode_return, random_policy, recorded_episode
+from mtbench.task import describe_tasks
 
 CHECKPOINT = "checkpoints/last.pt"
 LOCK = "train.lock"  # held while a process trains the run (see locked)
@@ -349,6 +351,27 @@ def _record_device(run_dir: Path, cfg, start: int, used: str | None) -> None:
     _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
 
 
+def task_record(algo) -> dict[str, str]:
+    """What config.json's ``tasks`` says: the tasks the run trains on and those each evaluation runs
+    (``mtbench.task.describe_tasks``), so a run on other tasks than its config implies is told apart."""
+    return {"trained": describe_tasks(algo.train_tasks), "evaluated_train": describe_tasks(algo.eval_train_tasks),
+            "evaluated_test": describe_tasks(algo.eval_test_tasks)}
+
+
+def _record_tasks(run_dir: Path, algo) -> None:
+    """Write ``tasks`` into config.json (a run made before it existed gets it when resumed); a resumed run whose
+    algorithm would now train or evaluate other tasks than it did is refused."""
+    path = run_dir / "config.json"
+    config = json.loads(path.read_text())
+    now = task_record(algo)
+    if config.get("tasks", now) != now:
+        raise RunError(f"{run_dir} trained and evaluated on {config['tasks']}, but this version would use {now}; "
+                       "resume it with the version that made it")
+    if "tasks" not in config:
+        config["tasks"] = now
+        _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
+
+
 def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str | Path, resume: bool = False,
           stat_names: list[str], progress_bar: bool = True) -> Path:
     """Train ``algorithm_cls`` into run folder ``out`` (new), or continue it (``resume``)."""
@@ -393,6 +416,7 @@ def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: 
     torch.manual_seed(seed)
     algo = algorithm_cls(env_id, cfg, seed)
     try:
+        _record_tasks(run_dir, algo)
         refs_path = run_dir / "references.json"
         if refs_path.exists():
             refs = json.loads(refs_path.read_text())

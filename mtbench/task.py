@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -156,6 +156,26 @@ class TaskType:
             raise ValueError(f"task type {self.name!r} gave {len(values)} features, not its num_features "
                              f"{self.num_features}")
         return np.asarray(values, dtype=np.float32)
+
+
+def index_ranges(indices: Iterable[int]) -> str:
+    """Sorted distinct indices as runs: ``[0, 1, 2, 5, 7, 8]`` -> ``"0-2, 5, 7-8"``; ``""`` for none."""
+    runs: list[list[int]] = []
+    for i in sorted(set(int(i) for i in indices)):
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def describe_tasks(tasks: Iterable[Task]) -> str:
+    """Which tasks of a distribution these are, per split, as a run folder records them:
+    ``"train 0-149"``, ``"test 1"``, ``"train 0-4; test 0-29"``; ``""`` for none. Order and repeats do not count."""
+    by_split: dict[str, list[int]] = {}
+    for task in tasks:
+        by_split.setdefault(task.split, []).append(task.index)
+    return "; ".join(f"{split} {index_ranges(by_split[split])}" for split in SPLITS if split in by_split)
 
 
 def _generator(seed: int | np.random.Generator, *key: int) -> np.random.Generator:

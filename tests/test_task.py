@@ -250,3 +250,13 @@ def test_a_features_function_needs_a_count(num_features):
 def test_num_features_without_a_features_function_is_refused():
     with pytest.raises(ValueError, match="num_features is given only with a features function"):
         TaskType("goal", ("goal",), disk_goal_task("goal", 1.0).sample, ((2,),), num_features=2)
+
+
+def test_describe_tasks_names_each_split_s_indices_as_runs():
+    from mtbench.task import describe_tasks, index_ranges
+
+    assert index_ranges([8, 0, 2, 1, 5, 7, 2]) == "0-2, 5, 7-8" and index_ranges([]) == ""
+    tasks = [Task("a", index=i, split="train") for i in (3, 0, 1, 2)] + [Task("b", index=1, split="test")]
+    assert describe_tasks(tasks) == "train 0-3; test 1"
+    assert describe_tasks(reversed(tasks)) == describe_tasks(tasks + tasks)  # order and repeats do not count
+    assert describe_tasks([]) == ""

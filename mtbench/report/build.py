@@ -8,6 +8,7 @@ the bootstraps are seeded: the same runs give the same report.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import itertools
 import re
@@ -99,7 +100,17 @@ def final_table(groups: figures.Groups) -> Block:
 
 
 def _raw(run: RunData) -> RunData:
-    return RunData(run.path, run.algo, run.env, run.seed, run.preset, run.config, run.progress, run.evals, None)
+    return dataclasses.replace(run, references=None, learned=None)
+
+
+def same_tasks(a: list[RunData], b: list[RunData]) -> bool:
+    """Whether two agents' runs scored the same test tasks: only then are their scores compared."""
+    return a[0].tasks.get("evaluated") == b[0].tasks.get("evaluated")
+
+
+def _not_compared(setting: str, a: str, runs_a: list[RunData], b: str, runs_b: list[RunData]) -> str:
+    return (f"{setting}: {a} and {b} are not compared: they scored different test tasks "
+            f"({runs_a[0].tasks.get('evaluated')} and {runs_b[0].tasks.get('evaluated')}).")
 
 
 def improvement_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
@@ -234,6 +245,13 @@ def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
                                  "(no other agent)", f"{len(ub)} / -", "", ""))
                     continue
                 for agent in others:
+                    if not same_tasks(ub, by_label[agent]):
+                        if task_type is None:
+                            x, scale = score_matrix(ub, None)
+                            rows.append((setting, "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
+                                         f"{len(ub)} / {len(by_label[agent])}", "", "not compared: other test tasks"))
+                            text.append(_not_compared(setting, ub_label, ub, agent, by_label[agent]))
+                        continue
                     x, y, scale = _pair_scores(ub, by_label[agent], task_type)
                     gap = inference_gap(x, y)
                     gap_cell = (f"{iqm(x) - iqm(y):.3f} (one seed: no interval)" if gap is None
@@ -313,6 +331,9 @@ def findings(groups: figures.Groups) -> list[str]:
         for a, b in itertools.combinations(labels, 2):
             if a in single or b in single:
                 continue
+            if not same_tasks(by_label[a], by_label[b]):
+                out.append(_not_compared(setting, a, by_label[a], b, by_label[b]))
+                continue
             x, _ = score_matrix(by_label[a], None)
             y, _ = score_matrix(by_label[b], None)
             (xa, xlo, xhi), (ya, ylo, yhi), (p, plo, phi) = _pairwise(x, y)
@@ -341,6 +362,9 @@ def reward_mode_findings(groups: figures.Groups) -> list[str]:
     out = []
     for (env, label), by_mode in sorted(by_env.items()):
         for a, b in itertools.combinations(sorted(by_mode), 2):
+            if not same_tasks(by_mode[a], by_mode[b]):
+                out.append(_not_compared(f"{env}, {label}", f"the {a}", by_mode[a], f"the {b} reward", by_mode[b]))
+                continue
             parts = []
             for task_type in (None, *by_mode[a][0].types()):
                 x, _ = score_matrix(by_mode[a], task_type)

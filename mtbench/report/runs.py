@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from mtbench import episodes as episode_file
+from mtbench.task import index_ranges
 
 REQUIRED_CONFIG = ("algo", "env", "seed", "preset", "config")
 REQUIRED_COLUMNS = ("iteration", "env_steps", "grad_steps", "time_total_s", "return_train", "return_test")
@@ -57,6 +58,7 @@ class RunData:
     learned: dict | None = None  # the setting's learned-reference entry (references.py), where it has no oracle
     episodes: list[dict] = field(default_factory=list)  # episodes.jsonl's lines (mtbench.episodes); [] without it
     filmstrips: list[Filmstrip] = field(default_factory=list)  # mtbench render's, from render/render.json
+    tasks: dict[str, str] = field(default_factory=dict)  # what tells its tasks apart (:func:`task_fields`)
 
     @property
     def is_upper_bound(self) -> bool:
@@ -85,8 +87,11 @@ class RunData:
         return self.progress.get(name, np.full(len(self.progress["iteration"]), np.nan))
 
     def types(self) -> list[str]:
+        """The test task types of its progress columns that its evaluations scored (a one-task run of a
+        two-type id has a column of blanks for the other type)."""
         prefix = "return_test_"
-        return sorted(c[len(prefix):] for c in self.progress if c.startswith(prefix))
+        scored = {r["task_type"] for r in self.evals if r["split"] == "test"}
+        return sorted(c[len(prefix):] for c in self.progress if c.startswith(prefix) and c[len(prefix):] in scored)
 
 
 def _float(text: str) -> float:
@@ -167,7 +172,22 @@ def load_run(path: str | Path) -> RunData:
             raise ValueError(f"references.json is not JSON ({error})") from None
     return RunData(path, str(config["algo"]), str(config["env"]), int(config["seed"]), str(config["preset"]),
                    dict(config["config"]), progress, evals, references, notes, episodes=_read_episodes(path, notes),
-                   filmstrips=_read_filmstrips(path, notes))
+                   filmstrips=_read_filmstrips(path, notes), tasks=task_fields(config, evals))
+
+
+def task_fields(config: dict, evals: list[dict]) -> dict[str, str]:
+    """What tells a run's tasks apart from another's of the same config: the test tasks its last
+    evaluation scored (from eval.jsonl, so folders made before config.json recorded ``tasks`` have it
+    too), the tasks it trained on (config.json's ``tasks``, where recorded), and a diagnostic's note."""
+    last = max(r["iteration"] for r in evals)
+    scored = [r["task_index"] for r in evals if r["iteration"] == last and r["split"] == "test"]
+    out = {"evaluated": f"test {index_ranges(scored)}"}
+    recorded = config.get("tasks")
+    if isinstance(recorded, dict) and isinstance(recorded.get("trained"), str):
+        out["trained"] = recorded["trained"]
+    if "diagnostic" in config:
+        out["diagnostic"] = str(config["diagnostic"])
+    return out
 
 
 def _read_episodes(path: Path, notes: list[str]) -> list[dict]:
@@ -253,7 +273,10 @@ def _name_variants(runs: list[RunData]) -> None:
 
     A field that some runs lack (added to the agent's config after they were made) tells agents
     apart only if the runs that have it disagree on its value: a run made before ``num_eval_tasks``
-    existed is a seed of the same agent as one made after it with the default.
+    existed is a seed of the same agent as one made after it with the default. The same holds for
+    the tasks (``RunData.tasks``): runs that scored other test tasks, or trained on other tasks, or
+    one a diagnostic and one not, are different agents: those off the usual tasks are named
+    ``evaluated=test 1``, ``trained=test 1``, ``(diagnostic)``.
     """
     by_key: dict[tuple, list[RunData]] = {}
     for run in runs:
@@ -266,6 +289,22 @@ def _name_variants(runs: list[RunData]) -> None:
             same = [r for r in group if r.preset == preset]
             fields = sorted({k for r in same for k in r.config} - NOT_VARIANT)
             varying = [k for k in fields if len({repr(r.config[k]) for r in same if k in r.config}) > 1]
+            # Runs on other tasks (a one-task diagnostic beside real seeds) are other agents too.
+            task_keys = sorted({k for r in same for k in r.tasks})
+            varying_tasks = [k for k in task_keys if len({r.tasks[k] for r in same if k in r.tasks}) > 1
+                             or (k == "diagnostic" and any(k not in r.tasks for r in same))]
             for run in same:
                 named = [f"[{preset}]"] if len(presets) > 1 else []
-                run.variant = " ".join(named + [f"{k}={run.config.get(k)}" for k in varying])
+                named += [f"{k}={run.config.get(k)}" for k in varying]
+                for k in varying_tasks:
+                    if k == "diagnostic" and k in run.tasks:
+                        named.append("(diagnostic)")
+                    elif k != "diagnostic" and k in run.tasks and run.tasks[k] != _usual(same, k):
+                        named.append(f"{k}={run.tasks[k]}")
+                run.variant = " ".join(named)
+
+
+def _usual(runs: list[RunData], key: str) -> str:
+    """The value of ``RunData.tasks[key]`` most of ``runs`` have (ties: the longer, then the first in order)."""
+    values = [r.tasks[key] for r in runs if key in r.tasks]
+    return max(sorted(set(values)), key=lambda v: (values.count(v), len(v)))

@@ -3,9 +3,10 @@
 A ceiling for the meta-learner at a given budget: what the same networks, preset and gradient
 steps reach when there is nothing to infer. The run's train tasks and evaluated tasks are the
 id's test task ``TASK`` alone; everything else (config, collection, the meta-test protocol, the
-run folder) is PEARL's. Its ``config.json`` says so under ``"diagnostic"``. Keep such run folders
-out of ``reports/runs/``: their config equals a normal run's, so a report would pool them as
-seeds of one agent.
+run folder) is PEARL's. Its ``config.json`` says so under ``"diagnostic"``, and its ``tasks``
+(written by the runner) records the one task it trained and evaluated on, so ``mtbench report``
+names it apart from PEARL's seeds ("pearl (diagnostic) evaluated=test 1") and compares it with
+no agent that scored other tasks. Its folders still live apart, in ``reports/diagnostics/``.
 
     python reports/tools/one_task.py mtbench/WheelGoal-v0 1 runs/one-task-WheelGoal-t1
 """

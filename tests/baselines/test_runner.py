@@ -70,6 +70,41 @@ def test_run_folder_holds_what_design_md_says(tmp_path, algo):
     assert all(0.0 <= line["success"] <= 1.0 for line in lines), "goal tasks record their success"
     state = torch.load(run / runner.CHECKPOINT, weights_only=True)
     assert state["iteration"] == 1 and state["algorithm"] == algo
+    env = gym.make(ENV)
+    n_train = len(env.unwrapped.task_distribution.train_tasks)
+    env.close()
+    tested = {line["task_index"] for line in lines if line["split"] == "test"}
+    assert config["tasks"] == {"trained": f"train 0-{n_train - 1}", "evaluated_train": f"train 0-{len(tested) - 1}",
+                               "evaluated_test": f"test 0-{len(tested) - 1}"}
+
+
+class OneTaskPEARL(PEARL):
+    """PEARL trained and evaluated on test task 1 alone (as reports/tools/one_task.py makes its diagnostics)."""
+
+    def __init__(self, env_id, cfg, seed):
+        super().__init__(env_id, cfg, seed)
+        self.train_tasks = self.eval_train_tasks = self.eval_test_tasks = [self.test_tasks[1]]
+
+
+def test_a_run_records_the_tasks_it_trained_and_evaluated_on_and_resume_checks_them(tmp_path):
+    cfg = pearl.make_config(ENV, "smoke", {"num_iterations": "1"})
+    run = runner.train(OneTaskPEARL, cfg, env_id=ENV, seed=0, preset="smoke", out=tmp_path / "one",
+                       stat_names=list(pearl.STAT_NAMES), progress_bar=False)
+    config = json.loads((run / "config.json").read_text())
+    assert config["tasks"] == {"trained": "test 1", "evaluated_train": "test 1", "evaluated_test": "test 1"}
+    assert config["config"] == json.loads((smoke(tmp_path / "normal", iterations=1) / "config.json").read_text())["config"]
+    # A folder made before config.json recorded its tasks gets them when resumed ...
+    del config["tasks"]
+    (run / "config.json").write_text(json.dumps(config))
+    runner.train(OneTaskPEARL, cfg, env_id=ENV, seed=0, preset="smoke", out=run, resume=True,
+                 stat_names=list(pearl.STAT_NAMES), progress_bar=False)
+    assert json.loads((run / "config.json").read_text())["tasks"]["trained"] == "test 1"
+    # ... and a resume that would train other tasks than the run did is refused before it writes anything.
+    before = (run / "progress.csv").read_text()
+    with pytest.raises(runner.RunError, match=r"trained and evaluated on .*'test 1'.* would use .*'train 0-"):
+        runner.train(PEARL, pearl.make_config(ENV, "smoke", {"num_iterations": "2"}), env_id=ENV, seed=0,
+                     preset="smoke", out=run, resume=True, stat_names=list(pearl.STAT_NAMES), progress_bar=False)
+    assert (run / "progress.csv").read_text() == before
 
 
 def test_same_seed_same_progress(tmp_path, algo):

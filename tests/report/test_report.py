@@ -18,17 +18,18 @@ TEST_TASKS = 4  # task i has type TYPES[i % 2]
 
 def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False,
               env="mtbench/WheelDirGoal-v0", types=TYPES, tasks=TEST_TASKS, references=True, preset="fast",
-              steps_per_iteration=1000):
+              steps_per_iteration=1000, top=None):
     """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower).
 
     Test task i has type ``types[i % len(types)]``; the second type is the one ``goal_gap`` lowers.
-    ``references=False`` writes no references.json, as for a family without an oracle.
+    ``references=False`` writes no references.json, as for a family without an oracle. ``top`` adds
+    keys to config.json beside "config" (``tasks``, ``diagnostic``).
     """
     run = root / name
     run.mkdir(parents=True)
     cfg = {"reward_mode": "balanced", "kl_lambda": 0.1, "max_path_length": 20, **(config or {})}
     (run / "config.json").write_text(json.dumps({"algo": algo, "env": env, "seed": seed,
-                                                 "preset": preset, "config": cfg, "git_commit": "abc"}))
+                                                 "preset": preset, "config": cfg, "git_commit": "abc", **(top or {})}))
     type_of = {i: types[i % len(types)] for i in range(tasks)}
     if references:
         refs = {"tasks": [{"task_index": i, "task_type": type_of[i], "oracle": 100.0, "random": 0.0}
@@ -53,11 +54,12 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
                               "episode_returns": [r / 2, r], "final_return": r,
                               **({"structure": [[i % 2, 0, 0, 1]]} if anneal else {})})
             test = float(np.mean(list(finals.values())))
-            by_type = {t: float(np.mean([r for i, r in finals.items() if type_of[i] == t])) for t in types}
+            scored = {t: [r for i, r in finals.items() if type_of[i] == t] for t in types}
+            by_type = {t: float(np.mean(v)) if v else "" for t, v in scored.items()}  # blank: no task of that type
             row = {"iteration": it, "env_steps": steps_per_iteration * (it + 1), "grad_steps": 500 * (it + 1),
                    "time_total_s": 30.0 * (it + 1), "time_collect_s": 1.0, "time_train_s": 25.0, "time_eval_s": 4.0,
                    "return_train": test + 5, "return_test": test, "loss_qf": 1.0,
-                   **{f"return_train_{t}": by_type[t] + 5 for t in types}, **{f"return_test_{t}": by_type[t] for t in types},
+                   **{f"return_train_{t}": "" if by_type[t] == "" else by_type[t] + 5 for t in types}, **{f"return_test_{t}": by_type[t] for t in types},
                    **({"normalized_test": test / 100} if references else {})}
             if anneal:
                 row.update(anneal_temperature=0.1 / (it + 1), anneal_accept_worse=0.3 / (it + 1),
@@ -133,6 +135,28 @@ def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):
     write_run(root, "other", seed=2, config={"num_eval_tasks": 0, "kl_lambda": 1.0})
     labels = sorted(r.label for r in load_runs([root]))
     assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+
+
+def test_runs_on_other_tasks_are_other_agents_never_pooled_nor_compared(tmp_path):
+    root = tmp_path / "runs"
+    trained = {"trained": "train 0-149", "evaluated_train": "train 0-3", "evaluated_test": "test 0-3"}
+    for seed in range(2):
+        write_run(root, f"old-s{seed}", seed=seed, level=0.6)  # made before config.json recorded its tasks
+        write_run(root, f"new-s{seed + 2}", seed=seed + 2, level=0.6, top={"tasks": trained})
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9)
+    # A one-task diagnostic of the same config: made before "tasks" (its eval.jsonl says what it scored),
+    # and one made after that scores every test task but trained on one.
+    write_run(root, "one-old", tasks=1, level=0.9, top={"diagnostic": "test task 0 alone"})
+    write_run(root, "one-new", seed=5, level=0.9, top={"tasks": {**trained, "trained": "test 0"}})
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels == {"old-s0": "pearl", "old-s1": "pearl", "new-s2": "pearl", "new-s3": "pearl",
+                      "kt-s0": "known-task SAC (upper bound)", "kt-s1": "known-task SAC (upper bound)",
+                      "one-old": "pearl (diagnostic) evaluated=test 0", "one-new": "pearl trained=test 0"}
+    text = make_report([root], tmp_path / "report").read_text()  # every valid folder gives a report
+    assert "| WheelDirGoal-v0 [balanced] | pearl | all | 4 |" in text
+    assert ("known-task SAC (upper bound) and pearl (diagnostic) evaluated=test 0 are not compared: "
+            "they scored different test tasks (test 0-3 and test 0)") in text
+    assert "| pearl trained=test 0 | 2 / 1 |" in text  # scored the same test tasks: compared with the bound
 
 
 def test_runs_on_different_devices_are_seeds_of_one_agent(tmp_path):
