@@ -160,6 +160,10 @@ class PEARLConfig:
     'policy': the policy given z from the prior (PEARL's posterior sampling). 'uniform': uniform random actions,
     the simplest exploration policy decoupled from the task policy (DREAM, Liu et al. 2021, decouples them with a
     learned one); the encoder then learns from, and infers from, those episodes. Posterior episodes are the policy's."""
+    prior_action_hold: int = 1
+    """Not oyster's: with ``prior_actions='uniform'``, steps each uniform action is held before the next is drawn
+    (temporally coherent noise, in the spirit of MAESN's structured exploration). One-step noise moves a
+    wheeled robot only back and forth along its heading; held actions draw arcs (baselines/README.md)."""
 
     def __post_init__(self):
         check_config(self)
@@ -173,7 +177,7 @@ def check_config(cfg: PEARLConfig) -> None:
     positive = ["latent_size", "net_size", "encoder_size", "meta_batch", "num_iterations", "num_tasks_sample",
                 "num_train_steps_per_itr", "num_evals", "num_steps_per_eval", "batch_size", "embedding_batch_size",
                 "embedding_mini_batch_size", "max_path_length", "replay_buffer_size", "update_post_train",
-                "eval_every", "checkpoint_every", "num_threads"]
+                "eval_every", "checkpoint_every", "num_threads", "prior_action_hold"]
     for name in positive:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -585,6 +589,11 @@ class PEARL:
     def prior_actions(self) -> str:
         """What acts in prior-z trajectories ('policy' or 'uniform'; ``PEARLConfig.prior_actions``)."""
         return self.cfg.prior_actions
+
+    @property
+    def prior_action_hold(self) -> int:
+        """Steps each uniform prior-trajectory action is held (``PEARLConfig.prior_action_hold``)."""
+        return self.cfg.prior_action_hold
 
     def prior_codes(self, n: int) -> torch.Tensor:
         shape = (n, self.cfg.latent_size)

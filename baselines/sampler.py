@@ -21,8 +21,9 @@ None (a fresh code from the posterior, as oyster's ``infer_posterior``). An agen
 the task (``told_task = True``: known-task SAC, the upper bound) instead gives every sub-env its
 code once, ``task_codes(tasks)``, and keeps it: there is nothing to infer. An agent whose
 ``prior_actions`` is "uniform" (PEARL's config field of that name) acts uniformly at random, within
-the action space, in every trajectory whose code came from the prior; the draws come from the
-rollout's seed, so such rollouts are as reproducible as the others. Sub-envs that have finished their quota keep stepping (the vector env
+the action space, in every trajectory whose code came from the prior, each draw held for
+``prior_action_hold`` steps (1 unless the agent says otherwise); the draws come from the rollout's
+seed, so such rollouts are as reproducible as the others. Sub-envs that have finished their quota keep stepping (the vector env
 steps all of them) and their data is dropped.
 
 :func:`evaluate` can also keep whole episodes of some tasks (``keep``): each trajectory then
@@ -100,6 +101,8 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
     uniform_prior = not told and getattr(agent, "prior_actions", "policy") == "uniform"
     explore_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
     low, high = vec.single_action_space.low, vec.single_action_space.high
+    hold = getattr(agent, "prior_action_hold", 1)
+    held = np.zeros((n, len(low)))
     finished = [[] for _ in range(n)]
     current = [Trajectory(code=codes[i].clone(), source="told" if told else "prior") for i in range(n)]
     for i, pose in zip(keep, vec.body_poses(keep)):
@@ -109,8 +112,11 @@ def _run(vec, agent, tasks: Sequence[Task], seed: int, deterministic: bool, traj
         actions = agent.act(obs, codes, deterministic)
         if uniform_prior:
             exploring = [i for i in range(n) if active[i] and current[i].source == "prior"]
+            redraw = [i for i in exploring if len(current[i]) % hold == 0]
+            if redraw:
+                held[redraw] = low + (high - low) * explore_rng.random((len(redraw), len(low)))
             if exploring:
-                actions[exploring] = low + (high - low) * explore_rng.random((len(exploring), len(low)))
+                actions[exploring] = held[exploring]
         next_obs, rewards, terminated, truncated, infos = vec.step(actions)
         going_on = []
         for i in range(n):

@@ -37,6 +37,8 @@ def test_set_overrides_and_their_errors():
         make_config("mtbench/PointDir-v0", "fast", {"prior_actions": "random"})
     assert make_config("mtbench/PointDir-v0", "fast", {"prior_actions": "uniform"}).prior_actions == "uniform"
     assert make_config("mtbench/PointDir-v0").prior_actions == "policy"  # PEARL's posterior sampling
+    with pytest.raises(ValueError, match="prior_action_hold must be a positive int, got 0"):
+        make_config("mtbench/PointDir-v0", "fast", {"prior_action_hold": "0"})
     with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['demo', 'fast', 'long', 'paper', 'smoke'\]"):
         make_config("mtbench/PointDir-v0", "quick")
     with pytest.raises(ValueError, match="unknown mtbench id"):

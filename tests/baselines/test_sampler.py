@@ -145,3 +145,18 @@ def test_uniform_prior_actions_replace_the_policy_only_in_prior_trajectories():
             assert actions[:, 0].min() < -0.5 and actions[:, 0].max() > 0.5  # spread over the box
     finally:
         vec.close()
+
+
+def test_held_uniform_prior_actions_change_every_hold_steps():
+    vec = gym.make_vec("mtbench/WheelDirGoal-v0", num_envs=2, max_episode_steps=25)
+    try:
+        agent = UniformPriorAgent(2)
+        agent.prior_action_hold = 10
+        tasks = list(vec.task_distribution.train_tasks[:2])
+        for trajs in sampler.collect(vec, agent, tasks, num_steps=50, seed=0):
+            for t in trajs:  # 25 steps: blocks of 10, 10 and 5, a fresh draw at each trajectory's start
+                blocks = [t["actions"][a:a + 10] for a in (0, 10, 20)]
+                assert all((b == b[0]).all() for b in blocks)
+                assert len({tuple(b[0]) for b in blocks}) == 3
+    finally:
+        vec.close()
