@@ -4,8 +4,8 @@ From a run's last checkpoint (not committed: it runs on the machine that trained
 test tasks and as many train tasks, one deterministic episode per row below, each with a
 different task code z, all oracle-normalised per task:
 
-- ``prior``: z from the prior N(0, I) (the protocol's first, exploration episode; its transitions
-  are the online context of the rows after it);
+- ``prior``: z from the prior N(0, I) (the protocol's first, exploration episode, with the run's
+  ``prior_actions``; its transitions are the online context of the rows after it);
 - ``online sample``: z sampled from q(z | that episode's transitions), as the meta-test protocol
   does (``num_steps_per_eval`` 600 repeats this with the context growing);
 - ``online mean``: the posterior mean instead of a sample;
@@ -69,14 +69,29 @@ class _Fixed:
         return self.algo.act(obs, codes, deterministic)
 
 
-def episodes(algo, tasks, codes: torch.Tensor, seed: int) -> list[dict]:
-    """One deterministic episode per task with the given codes; the trajectories as arrays and returns."""
+class _Exploring(_Fixed):
+    """The same, with the codes as prior draws, so a run's ``prior_actions`` (uniform exploration) acts as it
+    does in the protocol's exploration episodes."""
+
+    told_task = False
+
+    def __init__(self, algo, codes: torch.Tensor):
+        super().__init__(algo, codes)
+        self.prior_actions, self.prior_action_hold = algo.cfg.prior_actions, algo.cfg.prior_action_hold
+
+    def prior_codes(self, n):
+        return self.task_codes([None] * n)
+
+
+def episodes(algo, tasks, codes: torch.Tensor, seed: int, exploring: bool = False) -> list[dict]:
+    """One deterministic episode per task with the given codes (``exploring``: as the protocol's exploration
+    episode, under the run's ``prior_actions``); the trajectories as arrays and returns."""
     out = []
     width = algo.wide_vec.num_envs
     for start in range(0, len(tasks), width):
         chunk = list(tasks[start:start + width])
-        trajs = sampler._run(algo.wide_vec, _Fixed(algo, codes[start:start + width]), chunk, seed + start, True,
-                             lambda i, t: len(t) >= 1, None)
+        agent = (_Exploring if exploring else _Fixed)(algo, codes[start:start + width])
+        trajs = sampler._run(algo.wide_vec, agent, chunk, seed + start, True, lambda i, t: len(t) >= 1, None)
         out += [{"arrays": t[0].arrays(), "return": t[0].ret} for t in trajs]
     return out
 
@@ -221,7 +236,7 @@ def main() -> None:
             refs = runner.reference_returns(config["env"], cfg.reward_mode, tasks, cfg.max_path_length)["tasks"]
             params = np.stack([algo.dist.task_features(t)[n_types:] for t in tasks])
             rows = []
-            explore = episodes(algo, tasks, algo.prior_codes(len(tasks)), args.seed)
+            explore = episodes(algo, tasks, algo.prior_codes(len(tasks)), args.seed, exploring=True)
             rows.append(("prior", [e["return"] for e in explore], None, None))
             online = [e["arrays"] for e in explore]
             mu, var = posterior(algo, online)
