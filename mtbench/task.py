@@ -33,7 +33,13 @@ _SPLIT_KEYS = {"train": 0, "test": 1, "sampled": 2}
 
 def _freeze_value(name: str, value: Any) -> float | tuple[float, ...]:
     """A task parameter as plain Python floats: a scalar or a flat tuple."""
-    array = np.asarray(value, dtype=np.float64)
+    if isinstance(value, (str, bytes, Mapping)):  # numpy would read "1.5" as a number, and fail on a dict
+        raise ValueError(f"task parameter {name!r} must be a number or a flat vector of numbers, got {value!r}")
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"task parameter {name!r} must be a number or a flat vector of numbers, "
+                         f"got {value!r}") from None
     if array.ndim > 1:
         raise ValueError(f"task parameter {name!r} must be a scalar or a flat vector, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -49,6 +55,8 @@ class Params(Mapping):
     __slots__ = ("_items", "_hash")
 
     def __init__(self, values: Mapping[str, Any] | None = None):
+        if values is not None and not isinstance(values, Mapping):
+            raise ValueError(f"task parameters must be a mapping of name to value, got {values!r}")
         values = dict(values or {})
         self._items = {str(k): _freeze_value(str(k), v) for k, v in sorted(values.items())}
         self._hash = hash(tuple(self._items.items()))
@@ -91,6 +99,9 @@ class Task:
     def __post_init__(self):
         if not isinstance(self.params, Params):
             object.__setattr__(self, "params", Params(self.params))
+        for name in ("type", "source"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"task {name} must be a string, got {getattr(self, name)!r}")
         if self.split not in SPLITS:
             raise ValueError(f"task split {self.split!r} is not one of {SPLITS}")
         if isinstance(self.index, bool) or not isinstance(self.index, (int, np.integer)) or self.index < 0:
@@ -115,7 +126,11 @@ class Task:
 
     @classmethod
     def from_json(cls, text: str) -> Task:
-        return cls.from_dict(json.loads(text))
+        try:
+            data = json.loads(text)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"a task's JSON must be a JSON object, got {text!r:.80} ({error})") from None
+        return cls.from_dict(data)
 
 
 @dataclass(frozen=True)
@@ -166,9 +181,14 @@ def _generator(seed: int | np.random.Generator, *key: int) -> np.random.Generato
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))
 
 
-def _check_count(name: str, n: Any) -> int:
+MAX_TASKS = 1_000_000  # per split or draw: more takes minutes to make, far beyond any meta-RL benchmark
+
+
+def _check_count(name: str, n: Any, high: int | None = None) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
         raise ValueError(f"{name} must be a non-negative int, got {n!r}")
+    if high is not None and n > high:
+        raise ValueError(f"{name} must be at most {high}, got {n!r}")
     return int(n)
 
 
@@ -190,8 +210,8 @@ class TaskDistribution:
         self._set_types(name, types, seed)
         self.train_types: tuple[str, ...] = self.types
         self.test_types: tuple[str, ...] = self.types
-        num_train_tasks = _check_count("num_train_tasks", num_train_tasks)
-        num_test_tasks = _check_count("num_test_tasks", num_test_tasks)
+        num_train_tasks = _check_count("num_train_tasks", num_train_tasks, MAX_TASKS)
+        num_test_tasks = _check_count("num_test_tasks", num_test_tasks, MAX_TASKS)
         self.test_is_train = bool(test_is_train)
 
         self.train_tasks: tuple[Task, ...] = self._draw(num_train_tasks, _generator(self.seed, _SPLIT_KEYS["train"]), "train")
@@ -261,7 +281,7 @@ class TaskDistribution:
 
     def sample(self, n: int, *, seed: int | np.random.Generator) -> tuple[Task, ...]:
         """``n`` new tasks (split ``"sampled"``) of the train types, round-robin, reproducible from ``seed``."""
-        n = _check_count("the number of tasks to sample", n)
+        n = _check_count("the number of tasks to sample", n, MAX_TASKS)
         if isinstance(seed, np.random.Generator):
             rng = seed
         else:
