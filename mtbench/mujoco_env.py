@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from mtbench.task import TaskDistribution
-from mtbench.task_env import TaskEnv
+from mtbench.task_env import TaskEnv, int_option
 
 _DIVERGENCE_WARNINGS = slice(int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC) + 1)
 _NO_DIVERGENCE = [0, 0, 0]
@@ -146,7 +146,7 @@ class MujocoEnv(TaskEnv):
         if isinstance(camera, str) and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             names = [self.model.camera(i).name for i in range(self.model.ncam)]
             raise ValueError(f"camera {camera!r} is not in the model; cameras: {names + [-1]}")
-        self._camera, self._width, self._height, self._shadows = camera, int(width), int(height), bool(shadows)
+        self._camera, self._width, self._height, self._shadows = camera, int_option("width", width), int_option("height", height), bool(shadows)
         self._renderer: mujoco.Renderer | None = None
         # Live views into MjData, made once: each `data.qpos` access builds a new numpy view.
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl

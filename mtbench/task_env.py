@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -28,6 +29,9 @@ from mtbench.task import Task, TaskDistribution
 REWARD_MODES = ("original", "balanced")
 _FLOAT64 = np.dtype(np.float64)
 RESET_OPTIONS = ("task",)
+# The largest weight, tolerance, bonus or noise scale an option takes: far beyond any sensible value, and
+# small enough that a reward built from it stays finite.
+MAX_OPTION = 1e6
 
 
 def family_options(cls):
@@ -44,6 +48,31 @@ def family_options(cls):
 
     cls.__init__ = checked_init
     return cls
+
+
+def type_names(types: Any) -> tuple[str, ...]:
+    """The ``types`` option of gym.make as a tuple of names; a ValueError for a lone string or anything not a
+    sequence of strings (the family then checks the names against its own)."""
+    if isinstance(types, (str, bytes)) or not isinstance(types, (list, tuple)) \
+            or not all(isinstance(t, str) for t in types):
+        raise ValueError(f"option types must be a list of task type names, got {types!r}")
+    return tuple(types)
+
+
+def float_option(name: str, value: Any, low: float = 0.0, high: float = MAX_OPTION) -> float:
+    """A number option of gym.make (a weight, tolerance, bonus or noise scale) as a float in [low, high];
+    a ValueError naming the option otherwise (NaN, infinity, a string, a value out of range)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not low <= value <= high:
+        raise ValueError(f"option {name} must be a number from {low:g} to {high:g}, got {value!r}")
+    return float(value)
+
+
+def int_option(name: str, value: Any, low: int = 1) -> int:
+    """An int option of gym.make (a render width or height) of at least ``low``; a ValueError naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"option {name} must be an int of at least {low}, got {value!r}")
+    return int(value)
 
 
 def sum_of_squares(values: list[float]) -> float:
@@ -104,8 +133,11 @@ class TaskEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict of option name to value, got {options!r}; "
+                             f"valid options: {list(RESET_OPTIONS)}")
         if options:
-            unknown = sorted(set(options) - set(RESET_OPTIONS))
+            unknown = sorted((k for k in options if k not in RESET_OPTIONS), key=repr)
             if unknown:
                 raise ValueError(f"unknown reset option(s) {unknown}; valid options: {list(RESET_OPTIONS)}")
             if "task" in options:

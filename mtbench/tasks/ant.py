@@ -121,7 +121,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import DIRECTION_RGBA, GOAL_RGBA, MujocoEnv, draw_arrow, draw_disk, follow_camera
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task, fixed_task
-from mtbench.task_env import batch_sum_of_squares, family_options, sum_of_squares
+from mtbench.task_env import batch_sum_of_squares, family_options, float_option, sum_of_squares, type_names
 from mtbench.tasks.planar import PlanarBatch, planar_marks, planar_reward
 
 try:  # the clip ufunc itself: np.clip's Python-level argument handling costs three times as much
@@ -156,7 +156,7 @@ _NUM_BODIES = 14  # the ant model's bodies, world included: the contact observat
 def task_distribution(types=("dir", "goal"), *, num_train_tasks=NUM_TRAIN_TASKS, num_test_tasks=NUM_TEST_TASKS,
                       seed=0) -> TaskDistribution:
     """The Ant family's distribution over ``types``: forward and backward, or a subset of dir, goal."""
-    types = tuple(types)
+    types = type_names(types)
     valid = (("forward", "backward"), ("dir",), ("goal",), ("dir", "goal"))
     if types not in valid:
         raise ValueError(f"Ant task types {list(types)} must be one of {[list(v) for v in valid]}")
@@ -181,7 +181,7 @@ class AntEnv(MujocoEnv):
                  num_test_tasks: int | None = None, task_seed: int = 0,
                  reset_noise_scale: float = RESET_NOISE_SCALE, render_mode: str | None = None,
                  width: int = 480, height: int = 480, camera: str | int | mujoco.MjvCamera | None = None):
-        types = tuple(types)
+        types = type_names(types)
         fixed = types == ("forward", "backward")
         if num_train_tasks is None:
             num_train_tasks = 2 if fixed else NUM_TRAIN_TASKS
@@ -189,7 +189,7 @@ class AntEnv(MujocoEnv):
             num_test_tasks = 2 if fixed else NUM_TEST_TASKS
         dist = task_distribution(types, num_train_tasks=num_train_tasks, num_test_tasks=num_test_tasks, seed=task_seed)
         self.observe_position = "goal" in types
-        self.reset_noise_scale = float(reset_noise_scale)
+        self.reset_noise_scale = float_option("reset_noise_scale", reset_noise_scale)
         obs_dim = OBS_DIM_GOAL if self.observe_position else OBS_DIM_DIR
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)

@@ -77,7 +77,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, TaskType, fixed_task
-from mtbench.task_env import batch_sum_of_squares, family_options, sum_of_squares
+from mtbench.task_env import batch_sum_of_squares, family_options, float_option, sum_of_squares, type_names
 
 TYPES = ("vel", "forward", "backward")
 OBS_DIM = 20
@@ -100,7 +100,7 @@ _DIRECTIONS = {"forward": 1.0, "backward": -1.0}
 
 def task_distribution(types=("vel",), *, num_train_tasks=None, num_test_tasks=None, seed=0) -> TaskDistribution:
     """The HalfCheetah family's distribution: ('vel',) or ('forward', 'backward')."""
-    types = tuple(types)
+    types = type_names(types)
     valid = (("vel",), ("forward", "backward"))
     if types not in valid:
         raise ValueError(f"HalfCheetah task types {list(types)} must be one of {[list(v) for v in valid]}")
@@ -121,8 +121,8 @@ class HalfCheetahEnv(MujocoEnv):
                  ctrl_cost_weight: float = CTRL_COST_WEIGHT, reset_noise_scale: float = RESET_NOISE_SCALE,
                  render_mode: str | None = None, width: int = 480, height: int = 480, camera: str | int = -1):
         dist = task_distribution(types, num_train_tasks=num_train_tasks, num_test_tasks=num_test_tasks, seed=task_seed)
-        self.ctrl_cost_weight = float(ctrl_cost_weight)
-        self.reset_noise_scale = float(reset_noise_scale)
+        self.ctrl_cost_weight = float_option("ctrl_cost_weight", ctrl_cost_weight)
+        self.reset_noise_scale = float_option("reset_noise_scale", reset_noise_scale)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
         super().__init__("half_cheetah.xml", FRAME_SKIP, task_distribution=dist, reward_mode=reward_mode,

@@ -91,7 +91,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import released_renderer
 from mtbench.task import Task, TaskDistribution, fixed_task
-from mtbench.task_env import TaskEnv, family_options
+from mtbench.task_env import TaskEnv, family_options, int_option, type_names
 
 MAX_EPISODE_STEPS = 1000
 BODIES = {"walker": ("stand", "walk", "run"), "cheetah": ("forward", "backward"), "hopper": ("stand", "hop")}
@@ -136,9 +136,9 @@ def _body_tasks(body: str):
 
 def task_distribution(body: str, types=None) -> TaskDistribution:
     """One task per type of ``body`` (test tasks = train tasks)."""
-    if body not in BODIES:
+    if not isinstance(body, str) or body not in BODIES:
         raise ValueError(f"body {body!r} is not one of {sorted(BODIES)}")
-    types = tuple(types or BODIES[body])
+    types = BODIES[body] if types is None else type_names(types)
     unknown = [t for t in types if t not in BODIES[body]]
     if unknown or not types:
         raise ValueError(f"DMC {body} task types {list(types)} must be a non-empty subset of {BODIES[body]}")
@@ -163,7 +163,7 @@ class DMCEnv(TaskEnv):
         n_act = self.physics.model.nu
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIMS[body],), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float64)
-        self._width, self._height, self._renderer = int(width), int(height), None
+        self._width, self._height, self._renderer = int_option("width", width), int_option("height", height), None
         self._dm_task = None
         self._rootx = int(self.physics.model.jnt_qposadr[self.physics.model.name2id("rootx", "joint")])
         super().__init__(dist, reward_mode, render_mode)

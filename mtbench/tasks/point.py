@@ -74,7 +74,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mtbench.task import Task, TaskDistribution, angle_task, square_goal_task
-from mtbench.task_env import TaskEnv, family_options
+from mtbench.task_env import TaskEnv, family_options, float_option, int_option, type_names
 from mtbench.tasks.planar import planar_marks, planar_reward
 
 TYPES = ("dir", "goal")
@@ -99,7 +99,7 @@ _TASK_TYPES = {"dir": angle_task("dir"), "goal": square_goal_task("goal", GOAL_H
 def task_distribution(types=TYPES, *, num_train_tasks=NUM_TRAIN_TASKS, num_test_tasks=NUM_TEST_TASKS,
                       seed=0) -> TaskDistribution:
     """The Point family's distribution over ``types`` (a subset of ``TYPES``)."""
-    types = tuple(types)
+    types = type_names(types)
     unknown = [t for t in types if t not in _TASK_TYPES]
     if unknown or not types:
         raise ValueError(f"Point task types {list(types)} must be a non-empty subset of {TYPES}")
@@ -117,9 +117,9 @@ class PointEnv(TaskEnv):
                  num_test_tasks: int = NUM_TEST_TASKS, task_seed: int = 0,
                  goal_tolerance: float = GOAL_TOLERANCE, goal_bonus: float = GOAL_BONUS,
                  render_mode: str | None = None, width: int = 240, height: int = 240):
-        self._width, self._height = int(width), int(height)
-        self.goal_tolerance = float(goal_tolerance)
-        self.goal_bonus = float(goal_bonus)
+        self._width, self._height = int_option("width", width), int_option("height", height)
+        self.goal_tolerance = float_option("goal_tolerance", goal_tolerance)
+        self.goal_bonus = float_option("goal_bonus", goal_bonus)
         self.dt = DT
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)

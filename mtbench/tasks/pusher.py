@@ -118,7 +118,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import MujocoEnv, asset_path, draw_arrow, draw_disk
 from mtbench.task import Task, TaskDistribution, TaskType
-from mtbench.task_env import family_options
+from mtbench.task_env import family_options, float_option, type_names
 
 TYPES = ("to-goal", "from-goal", "to-block", "from-block")
 N_BLOCKS = 3
@@ -193,7 +193,7 @@ def _task_type(name: str, n_blocks: int) -> TaskType:
 def task_distribution(types=TYPES, *, n_blocks: int = N_BLOCKS, num_train_tasks=NUM_TRAIN_TASKS,
                       num_test_tasks=NUM_TEST_TASKS, seed=0) -> TaskDistribution:
     """The Pusher family's distribution over ``types`` (a subset of ``TYPES``) with ``n_blocks`` blocks."""
-    types = tuple(types)
+    types = type_names(types)
     unknown = [t for t in types if t not in TYPES]
     if unknown or not types:
         raise ValueError(f"Pusher task types {list(types)} must be a non-empty subset of {TYPES}")
@@ -238,9 +238,9 @@ class PusherEnv(MujocoEnv):
                                  num_test_tasks=num_test_tasks, seed=task_seed)
         self.n_blocks = int(n_blocks)
         self.shaping = shaping
-        self.ctrl_cost_weight = float(ctrl_cost_weight)
-        self.shaping_weight = float(shaping_weight) if shaping == "dense" else 0.0
-        self.reset_noise_scale = float(reset_noise_scale)
+        self.ctrl_cost_weight = float_option("ctrl_cost_weight", ctrl_cost_weight)
+        self.shaping_weight = float_option("shaping_weight", shaping_weight) if shaping == "dense" else 0.0
+        self.reset_noise_scale = float_option("reset_noise_scale", reset_noise_scale)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim(self.n_blocks),), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
         self._target = 0

@@ -97,7 +97,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import MujocoEnv
 from mtbench.task import Task, TaskDistribution, angle_task, disk_goal_task
-from mtbench.task_env import family_options
+from mtbench.task_env import family_options, float_option, type_names
 from mtbench.tasks.planar import PlanarBatch, planar_marks, planar_reward, wrap_angle
 
 TYPES = ("dir", "goal")
@@ -120,7 +120,7 @@ _TASK_TYPES = {"dir": angle_task("dir"), "goal": disk_goal_task("goal", GOAL_RAD
 def task_distribution(types=TYPES, *, num_train_tasks=NUM_TRAIN_TASKS, num_test_tasks=NUM_TEST_TASKS,
                       seed=0) -> TaskDistribution:
     """The Wheel family's distribution over ``types`` (a subset of ``TYPES``)."""
-    types = tuple(types)
+    types = type_names(types)
     unknown = [t for t in types if t not in _TASK_TYPES]
     if unknown or not types:
         raise ValueError(f"Wheel task types {list(types)} must be a non-empty subset of {TYPES}")
@@ -137,10 +137,10 @@ class WheelEnv(MujocoEnv):
                  ctrl_cost_weight: float = CTRL_COST_WEIGHT, goal_tolerance: float = GOAL_TOLERANCE,
                  goal_bonus: float = GOAL_BONUS, reset_noise_scale: float = RESET_NOISE_SCALE,
                  render_mode: str | None = None, width: int = 480, height: int = 480, camera: str | int = "top"):
-        self.ctrl_cost_weight = float(ctrl_cost_weight)
-        self.goal_tolerance = float(goal_tolerance)
-        self.goal_bonus = float(goal_bonus)
-        self.reset_noise_scale = float(reset_noise_scale)
+        self.ctrl_cost_weight = float_option("ctrl_cost_weight", ctrl_cost_weight)
+        self.goal_tolerance = float_option("goal_tolerance", goal_tolerance)
+        self.goal_bonus = float_option("goal_bonus", goal_bonus)
+        self.reset_noise_scale = float_option("reset_noise_scale", reset_noise_scale)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
         dist = task_distribution(types, num_train_tasks=num_train_tasks, num_test_tasks=num_test_tasks, seed=task_seed)
