@@ -194,7 +194,7 @@ from gymnasium import spaces
 
 from mtbench.mujoco_env import close_before_egl_exits
 from mtbench.task import Task, TaskDistribution, TaskType
-from mtbench.task_env import TaskEnv, family_options
+from mtbench.task_env import TaskEnv, family_options, int_option, type_names
 
 MAX_EPISODE_STEPS = 500
 OBS_DIM = 39
@@ -226,7 +226,7 @@ SPLIT_TYPES = {"ML10": (ML10_TRAIN, ML10_TEST), "ML45": (ML45_TRAIN, ML45_TEST),
 
 def benchmark_types(benchmark: str) -> tuple[str, ...]:
     """Every type of ``benchmark``: its train types, then the test types not among them."""
-    if benchmark not in SPLIT_TYPES:
+    if not isinstance(benchmark, str) or benchmark not in SPLIT_TYPES:
         raise ValueError(f"Meta-World benchmark {benchmark!r} is not one of {list(BENCHMARKS)}")
     train, test = SPLIT_TYPES[benchmark]
     return train + tuple(t for t in test if t not in train)
@@ -314,7 +314,10 @@ def task_distribution(benchmark: str, types=None, seed: int = 0) -> TaskDistribu
     Made once per process for each set of arguments (ML45's 5000 tasks take 0.15 s; a vector env makes
     one env per sub-env); the distribution and its tasks are immutable values.
     """
-    return _task_distribution(benchmark, None if types is None else tuple(types), seed)
+    benchmark_types(benchmark)  # an unknown benchmark, a bad seed: refused before any goals are built or cached
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
+        raise ValueError(f"task_seed must be an int from 0 to 2**32 - 1 (Meta-World's seed), got {seed!r}")
+    return _task_distribution(benchmark, None if types is None else type_names(types), int(seed))
 
 
 @functools.lru_cache(maxsize=None)
@@ -404,7 +407,8 @@ class MetaWorldEnv(TaskEnv):
         self.benchmark = benchmark
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float64)
-        self._render_kwargs = {"render_mode": render_mode, "width": int(width), "height": int(height)}
+        self._render_kwargs = {"render_mode": render_mode, "width": int_option("width", width),
+                               "height": int_option("height", height)}
         self._mw, self._mw_key = None, None  # the current type's Meta-World env, from the pool
         self._scene_stale = self._succeeded = False
         super().__init__(dist, reward_mode, render_mode)
