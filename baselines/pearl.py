@@ -169,7 +169,21 @@ PRECISIONS = ("fp32", "bf16")
 PRIOR_ACTIONS = ("policy", "uniform")
 
 
+LEARNING_RATES = ("policy_lr", "qf_lr", "vf_lr", "context_lr")
+
+
 def check_config(cfg: PEARLConfig) -> None:
+    for f in fields(cfg):  # this config's and a subclass's (Modular PEARL's graph_lr, ...)
+        value = getattr(cfg, f.name)
+        if f.type == "float" and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not math.isfinite(value)):
+            raise ValueError(f"{f.name} must be a finite number, got {value!r}")
+    for name in LEARNING_RATES + ("reward_scale",):
+        if getattr(cfg, name) <= 0:
+            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)!r}")
+    for name in ("kl_lambda", "policy_mean_reg_weight", "policy_std_reg_weight"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"{name} must be >= 0, got {getattr(cfg, name)!r}")
     positive = ["latent_size", "net_size", "encoder_size", "meta_batch", "num_iterations", "num_tasks_sample",
                 "num_train_steps_per_itr", "num_evals", "num_steps_per_eval", "batch_size", "embedding_batch_size",
                 "embedding_mini_batch_size", "max_path_length", "replay_buffer_size", "update_post_train",
@@ -290,13 +304,23 @@ def _parse(name: str, kind, text: str):
         raise ValueError(f"--set {name}={text}: expected true or false")
     try:
         if kind is int:
-            value = float(text)
-            if not value.is_integer():
+            try:
+                value = int(text)
+            except ValueError:  # "1e3", "2000.0"
+                number = float(text)
+                if not number.is_integer():
+                    raise
+                value = int(number)
+            if abs(value) >= 2**63:  # what torch and numpy hold
                 raise ValueError
-            return int(value)
-        return kind(text)
-    except ValueError:
-        raise ValueError(f"--set {name}={text}: expected {kind.__name__}") from None
+            return value
+        value = kind(text)
+        if kind is float and not math.isfinite(value):
+            raise ValueError
+        return value
+    except (ValueError, OverflowError):
+        what = {int: "int (below 2**63 in size)", float: "float (finite)"}.get(kind, kind.__name__)
+        raise ValueError(f"--set {name}={text}: expected {what}") from None
 
 
 def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | None = None, *,
