@@ -95,6 +95,9 @@ def _list(spec: dict, key: str, kind, default=None) -> list:
     for v in value:
         if not isinstance(v, kind) or isinstance(v, bool):
             raise SweepError(f"{key!r} holds {v!r}; expected {kind.__name__} values")
+    twice = sorted({repr(v) for v in value if value.count(v) > 1})
+    if twice:  # two runs of one folder name
+        raise SweepError(f"{key!r} holds {', '.join(twice)} more than once: {value!r}")
     return value
 
 
@@ -108,6 +111,10 @@ def load_spec(path: str | Path, agents: dict) -> list[RunSpec]:
         spec = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise SweepError(f"no sweep spec at {path}") from None
+    except OSError as error:
+        raise SweepError(f"the sweep spec {path} cannot be read ({error})") from None
+    except UnicodeDecodeError as error:
+        raise SweepError(f"{path} is not UTF-8 text, as TOML must be ({error})") from None
     except tomllib.TOMLDecodeError as error:
         raise SweepError(f"{path} is not valid TOML: {error}") from None
     unknown = sorted(set(spec) - SPEC_KEYS)
@@ -125,6 +132,9 @@ def load_spec(path: str | Path, agents: dict) -> list[RunSpec]:
             raise SweepError(f"'envs': {error}") from None
     presets = _list(spec, "presets", str, ["fast"])
     seeds = _list(spec, "seeds", int)
+    for seed in seeds:
+        if not 0 <= seed < 2**32:
+            raise SweepError(f"'seeds' holds {seed!r}; a seed is an int from 0 to 2**32 - 1")
     threads = spec.get("threads", 1)
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise SweepError(f"'threads' must be a positive int, got {threads!r}")
@@ -136,6 +146,11 @@ def load_spec(path: str | Path, agents: dict) -> list[RunSpec]:
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise SweepError(f"[grid] {key} must be a non-empty list of values, got {values!r}")
+        texts = [_as_text(key, v) for v in values]
+        if len(set(texts)) < len(texts):  # [0.1, "0.1"]: one run folder for two grid points
+            raise SweepError(f"[grid] {key} holds one value more than once: {values!r}")
+        if key in fixed:
+            raise SweepError(f"{key} is in both [set] and [grid]; give it in one of them")
     # [set.ALGO] tables hold fields for one algorithm only (Modular PEARL's latent, say).
     per_algo = {k: v for k, v in fixed.items() if isinstance(v, dict)}
     for name, table in per_algo.items():
@@ -156,6 +171,11 @@ def load_spec(path: str | Path, agents: dict) -> list[RunSpec]:
         stem = _slug("-".join(filter(None, [algo, env_id.removeprefix("mtbench/").removesuffix("-v0"), preset, label])))
         for seed in seeds:
             runs.append(RunSpec(f"{stem}-s{seed}", algo, env_id, preset, int(seed), overrides))
+    names = [run.name for run in runs]
+    clashes = sorted({name for name in names if names.count(name) > 1})
+    if clashes:  # values that differ only in characters a folder name cannot hold
+        raise SweepError(f"runs {clashes} of {path} would share a folder; make their [set]/[grid] values differ "
+                         f"in letters, digits or ._=-")
     return runs
 
 
