@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import warnings
@@ -89,14 +90,28 @@ class RunData:
         return sorted(c[len(prefix):] for c in self.progress if c.startswith(prefix))
 
 
+def _text(path: Path) -> str:
+    """A run file's text; a ValueError naming the file where it is not UTF-8 (a corrupt or foreign file)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path.name} is not UTF-8 text ({error})") from None
+
+
 def _float(text: str) -> float:
     if text is None or text == "":
         return math.nan
     return float(text)
 
 
+# Columns that hold a count in every row, and columns that are blank (not evaluated) or finite: a NaN or an
+# infinity there is corruption, not data. Other columns (losses, annealing) may hold NaN, as a diverged loss does.
+COUNT_COLUMNS = ("iteration", "env_steps", "grad_steps")
+_FINITE_PREFIXES = ("return_", "time_", "normalized_")
+
+
 def _read_progress(path: Path, notes: list[str]) -> dict[str, np.ndarray]:
-    with open(path, newline="") as f:
+    with io.StringIO(_text(path), newline="") as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames or []
         missing = [c for c in REQUIRED_COLUMNS if c not in header]
@@ -116,27 +131,134 @@ def _read_progress(path: Path, notes: list[str]) -> dict[str, np.ndarray]:
             raise ValueError(f"progress.csv row {n + 2} is corrupt: {error}") from None
     if not parsed:
         raise ValueError("progress.csv has no rows")
+    for n, row in enumerate(parsed):
+        for c, value in row.items():
+            if c in COUNT_COLUMNS or c == "time_total_s":
+                if not (math.isfinite(value) and 0 <= value < 2**53 and (c == "time_total_s" or value.is_integer())):
+                    what = "a non-negative number" if c == "time_total_s" else "a whole number from 0 to 2**53"
+                    raise ValueError(f"progress.csv row {n + 2}: {c} must be {what}, got {rows[n][c]!r}")
+            elif c.startswith(_FINITE_PREFIXES) and rows[n][c] != "" and not math.isfinite(value):
+                raise ValueError(f"progress.csv row {n + 2}: {c} must be blank (not evaluated) or finite, "
+                                 f"got {rows[n][c]!r}")
+        if n and row["iteration"] <= parsed[n - 1]["iteration"]:
+            raise ValueError(f"progress.csv row {n + 2}: iteration {rows[n]['iteration']} after "
+                             f"{rows[n - 1]['iteration']}; the iterations must increase (rows reordered or repeated?)")
     return {c: np.array([r[c] for r in parsed], np.float64) for c in header}
+
+
+EVAL_KEYS = ("iteration", "split", "task_index", "task_type", "episode_returns", "final_return")
+
+
+def _count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_eval(record) -> None:
+    """One eval.jsonl record against DESIGN.md's schema; a ValueError naming the bad field."""
+    if not isinstance(record, dict):
+        raise ValueError(f"expected a JSON object, got {record!r:.80}")
+    for key in EVAL_KEYS:
+        if key not in record:
+            raise ValueError(f"no {key!r}")
+    for key in ("iteration", "task_index"):
+        if not _count(record[key]):
+            raise ValueError(f"{key} must be a non-negative int, got {record[key]!r}")
+    if record["split"] not in ("train", "test"):
+        raise ValueError(f"split must be 'train' or 'test', got {record['split']!r}")
+    if not isinstance(record["task_type"], str):
+        raise ValueError(f"task_type must be a string, got {record['task_type']!r}")
+    returns = record["episode_returns"]
+    if not isinstance(returns, list) or not returns or not all(_finite(r) for r in returns):
+        raise ValueError(f"episode_returns must be a non-empty list of finite numbers, got {returns!r:.80}")
+    if not _finite(record["final_return"]):
+        raise ValueError(f"final_return must be a finite number, got {record['final_return']!r}")
+    success = record.get("success", 0.0)  # the fraction of the task's evaluation runs that succeeded
+    if not (isinstance(success, bool) or _finite(success) and 0 <= success <= 1):
+        raise ValueError(f"success must be a number from 0 to 1, got {success!r}")
 
 
 def _read_evals(path: Path, notes: list[str]) -> list[dict]:
     if not path.exists():
         raise ValueError("eval.jsonl is missing")
-    lines = path.read_text().splitlines()
-    out = []
+    lines = _text(path).splitlines()
+    out, seen = [], set()
     for n, line in enumerate(lines):
         try:
             record = json.loads(line)
-            for key in ("iteration", "split", "task_index", "task_type", "episode_returns", "final_return"):
-                if key not in record:
-                    raise ValueError(f"no {key!r}")
         except ValueError as error:
-            if n == len(lines) - 1:
+            if n == len(lines) - 1:  # a last line cut short by a kill (a whole line is always valid JSON)
                 notes.append(f"eval.jsonl: dropped its last line, cut short ({error})")
                 break
             raise ValueError(f"eval.jsonl line {n + 1} is corrupt: {error}") from None
+        try:
+            _check_eval(record)
+        except ValueError as error:
+            raise ValueError(f"eval.jsonl line {n + 1} is corrupt: {error}") from None
+        key = (record["iteration"], record["split"], record["task_index"])
+        if key in seen:  # counted twice in every mean
+            raise ValueError(f"eval.jsonl line {n + 1} repeats iteration {key[0]}'s {key[1]} task {key[2]}")
+        seen.add(key)
         out.append(record)
+    if out:
+        last = max(r["iteration"] for r in out)
+        if not any(r["iteration"] == last and r["split"] == "test" for r in out):
+            raise ValueError(f"eval.jsonl: the last evaluated iteration, {last}, has no test tasks")
     return out
+
+
+def _read_config(path: Path) -> dict:
+    try:
+        config = json.loads(_text(path))
+    except json.JSONDecodeError as error:
+        raise ValueError(f"config.json is not JSON ({error})") from None
+    if not isinstance(config, dict):
+        raise ValueError(f"config.json must hold a JSON object, got {type(config).__name__}")
+    missing = [k for k in REQUIRED_CONFIG if k not in config]
+    if missing:
+        raise ValueError(f"config.json lacks {missing}")
+    for key in ("algo", "env", "preset"):
+        if not isinstance(config[key], str) or not config[key]:
+            raise ValueError(f"config.json: {key} must be a non-empty string, got {config[key]!r}")
+    if not _count(config["seed"]):
+        raise ValueError(f"config.json: seed must be a non-negative int, got {config['seed']!r}")
+    if not isinstance(config["config"], dict):
+        raise ValueError(f"config.json: config must be an object of field values, got {config['config']!r:.80}")
+    return config
+
+
+def _read_references(path: Path, evals: list[dict]) -> dict | None:
+    """references.json, if the run has one: the oracle's and a random policy's return on every test task
+    that the run's last evaluation scored."""
+    if not path.exists():
+        return None
+    try:
+        references = json.loads(_text(path))
+    except json.JSONDecodeError as error:
+        raise ValueError(f"references.json is not JSON ({error})") from None
+    tasks = references.get("tasks") if isinstance(references, dict) else None
+    if not isinstance(tasks, list):
+        raise ValueError("references.json must be an object with a 'tasks' list")
+    for n, ref in enumerate(tasks):
+        if not isinstance(ref, dict) or not _count(ref.get("task_index")) or not isinstance(ref.get("task_type"), str) \
+                or not _finite(ref.get("oracle")) or not _finite(ref.get("random")):
+            raise ValueError(f"references.json task {n} must have a task_index, a task_type and finite 'oracle' "
+                             f"and 'random' returns, got {ref!r:.120}")
+        if ref["oracle"] <= ref["random"]:  # (R - random) / (oracle - random) would be no scale
+            raise ValueError(f"references.json task {n}: the oracle's return {ref['oracle']} is not above "
+                             f"random's {ref['random']}")
+    indices = [ref["task_index"] for ref in tasks]
+    if len(set(indices)) < len(indices):
+        raise ValueError(f"references.json lists a test task more than once: task indices {indices}")
+    last = max(r["iteration"] for r in evals)
+    scored = {r["task_index"] for r in evals if r["iteration"] == last and r["split"] == "test"}
+    if scored - set(indices):
+        raise ValueError(f"references.json has no returns for test tasks {sorted(scored - set(indices))}, "
+                         f"which the last evaluation scored")
+    return references
 
 
 def load_run(path: str | Path) -> RunData:
@@ -145,13 +267,7 @@ def load_run(path: str | Path) -> RunData:
     config_path = path / "config.json"
     if not config_path.exists():
         raise ValueError("no config.json")
-    try:
-        config = json.loads(config_path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"config.json is not JSON ({error})") from None
-    missing = [k for k in REQUIRED_CONFIG if k not in config]
-    if missing:
-        raise ValueError(f"config.json lacks {missing}")
+    config = _read_config(config_path)
     if not (path / "progress.csv").exists():
         raise ValueError("progress.csv is missing")
     notes: list[str] = []
@@ -159,13 +275,8 @@ def load_run(path: str | Path) -> RunData:
     evals = _read_evals(path / "eval.jsonl", notes)
     if not evals:
         raise ValueError("eval.jsonl has no evaluations")
-    references = None
-    if (path / "references.json").exists():
-        try:
-            references = json.loads((path / "references.json").read_text())
-        except json.JSONDecodeError as error:
-            raise ValueError(f"references.json is not JSON ({error})") from None
-    return RunData(path, str(config["algo"]), str(config["env"]), int(config["seed"]), str(config["preset"]),
+    references = _read_references(path / "references.json", evals)
+    return RunData(path, config["algo"], config["env"], config["seed"], config["preset"],
                    dict(config["config"]), progress, evals, references, notes, episodes=_read_episodes(path, notes),
                    filmstrips=_read_filmstrips(path, notes))
 
@@ -205,9 +316,10 @@ def _read_filmstrips(path: Path, notes: list[str]) -> list[Filmstrip]:
 def run_commit(run: RunData) -> str:
     """The git commit that config.json records ("unknown" where it has none)."""
     try:
-        return json.loads((run.path / "config.json").read_text()).get("git_commit") or "unknown"
+        commit = json.loads((run.path / "config.json").read_text()).get("git_commit")
     except (OSError, ValueError):
         return "unknown"
+    return commit if isinstance(commit, str) and commit else "unknown"
 
 
 def find_run_dirs(paths: list[str | Path]) -> list[Path]:
