@@ -88,10 +88,11 @@ class RunData:
         return self.progress.get(name, np.full(len(self.progress["iteration"]), np.nan))
 
     def types(self) -> list[str]:
-        """The test task types of its progress columns that its evaluations scored (a one-task run of a
+        """The test task types of its progress columns that its last evaluation scored (a one-task run of a
         two-type id has a column of blanks for the other type)."""
         prefix = "return_test_"
-        scored = {r["task_type"] for r in self.evals if r["split"] == "test"}
+        last = max(r["iteration"] for r in self.evals)
+        scored = {r["task_type"] for r in self.evals if r["split"] == "test" and r["iteration"] == last}
         return sorted(c[len(prefix):] for c in self.progress if c.startswith(prefix) and c[len(prefix):] in scored)
 
 
@@ -208,11 +209,27 @@ def _read_evals(path: Path, notes: list[str]) -> list[dict]:
             raise ValueError(f"eval.jsonl line {n + 1} repeats iteration {key[0]}'s {key[1]} task {key[2]}")
         seen.add(key)
         out.append(record)
+    out = _complete_evaluations(out, notes)
     if out:
         last = max(r["iteration"] for r in out)
         if not any(r["iteration"] == last and r["split"] == "test" for r in out):
             raise ValueError(f"eval.jsonl: the last evaluated iteration, {last}, has no test tasks")
     return out
+
+
+def _complete_evaluations(records: list[dict], notes: list[str]) -> list[dict]:
+    """The records less a last evaluation that scored fewer tasks than the one before it (a run killed while
+    writing it, or a file cut short): the report's final scores would otherwise cover only some test tasks."""
+    iterations = sorted({r["iteration"] for r in records})
+    if len(iterations) < 2:
+        return records
+    tasks_of = {it: {(r["split"], r["task_index"]) for r in records if r["iteration"] == it} for it in iterations[-2:]}
+    before, last = tasks_of[iterations[-2]], tasks_of[iterations[-1]]
+    if last < before:
+        notes.append(f"eval.jsonl: its last evaluation (iteration {iterations[-1]}) scored {len(last)} of the "
+                     f"{len(before)} tasks of the one before; left out, the report ends at iteration {iterations[-2]}")
+        return [r for r in records if r["iteration"] != iterations[-1]]
+    return records
 
 
 def _read_config(path: Path) -> dict:
