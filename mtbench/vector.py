@@ -18,7 +18,9 @@ How a MuJoCo step runs: each sub-env owns its model and MjData. The physics of t
 split into ``num_threads`` contiguous chunks; the main thread steps one chunk while a persistent
 worker thread steps the other (MuJoCo releases the GIL inside ``mj_step``, so the two run on both
 cores). The family's own ``_simulate`` is what each thread calls, so the Ant's contact forces
-and the divergence check are exactly those of a single env. qpos and qvel are then gathered into
+and the divergence check are exactly those of a single env; a sub-env whose qpos or qvel is NaN
+or infinite after the step, which MuJoCo's checks would only see at the next step, counts as
+diverged too (``infos["physics_diverged"]``, its state reset), so no NaN reaches a learner. qpos and qvel are then gathered into
 (N, nq) and (N, nv) arrays and the family's ``batch_transition`` computes observations, rewards,
 terminations and reward terms for all N at once with numpy. Families without a batched transition
 are stepped one sub-env at a time: Point (microseconds a step), and dm-control and Meta-World,
@@ -237,6 +239,14 @@ class TaskVectorEnv(VectorEnv):
         for i, env in enumerate(envs):
             qpos[i] = env._qpos
             qvel[i] = env._qvel
+        # A state that turns NaN or infinite in a step's last integration shows in MuJoCo's own checks only at the
+        # next mj_step: it is the same divergence, so reset that sub-env's state as MuJoCo would and say so.
+        unseen = ~(np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1) | self._diverged)
+        for i in np.flatnonzero(unseen):
+            envs[i]._reset_physics()
+            envs[i].set_state(envs[i].init_qpos, envs[i].init_qvel)
+            qpos[i], qvel[i] = envs[i]._qpos, envs[i]._qvel
+            self._diverged[i] = True
         obs, rewards, terminated, infos = type(envs[0]).batch_transition(
             envs, self._batch_tasks, qpos0, qpos, qvel, actions)
         truncated = np.zeros(self.num_envs, dtype=bool)

@@ -280,3 +280,46 @@ def test_long_is_fast_for_six_times_the_iterations():
         fast, long = asdict(make_config(env_id, "fast")), asdict(make_config(env_id, "long"))
         assert {k for k in fast if fast[k] != long[k]} == {"num_iterations"}
         assert long["num_iterations"] == 6 * fast["num_iterations"]
+
+
+def test_a_sub_env_whose_physics_diverges_mid_collection_ends_its_episode_and_poisons_no_buffer():
+    """Two divergences of one sub-env of the collecting vector env, both during collection: its qvel set to
+    1e30 before a step (MuJoCo sees it and resets the state) and its state set to NaN after a step, as a blow-up
+    in a step's last integration leaves it (MuJoCo's checks would only see it at the next step). Each shows as
+    ``physics_diverged`` at the step it came, the run goes on, and every replay-buffer value is finite."""
+    cfg = make_config("mtbench/WheelDir-v0", "smoke")
+    algo = PEARL("mtbench/WheelDir-v0", cfg, 0)
+    sub_env = algo.collect_vec.envs[1]
+    simulate, steps, injected = sub_env._simulate, [0], []
+
+    def diverging(action):
+        steps[0] += 1
+        if steps[0] % 15 == 5:
+            sub_env.data.qvel[:] = 1e30
+        diverged = simulate(action)
+        if steps[0] % 15 == 10:
+            sub_env.data.qpos[:] = np.nan
+            sub_env.data.qvel[:] = np.nan
+        injected.append(steps[0] % 15 in (5, 10))
+        return diverged
+
+    sub_env._simulate = diverging  # the vector env calls each sub-env's own _simulate
+    diverged_steps = []
+    step = algo.collect_vec.step
+
+    def watched(actions):
+        out = step(actions)
+        if "physics_diverged" in out[4]:
+            diverged_steps.append(bool(out[4]["_physics_diverged"][1]))
+        return out
+
+    algo.collect_vec.step = watched
+    try:
+        algo.iteration(0)  # the initial collection (another vector env), then this iteration's
+    finally:
+        algo.close()
+    assert sum(injected) >= 4 and diverged_steps.count(True) == sum(injected), "every injected divergence shows"
+    for buffers in (algo.replay, algo.enc_replay):
+        for buffer in buffers.buffers:
+            for name, values in buffer.data.items():
+                assert np.isfinite(values[:buffer.size]).all(), f"non-finite {name} in a replay buffer"
