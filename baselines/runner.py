@@ -67,14 +67,55 @@ class RunError(RuntimeError):
 
 # -------------------------------------------------------------------------------------- files
 def _atomic_write_bytes(path: Path, write: Callable[[object], None]) -> None:
+    """Write ``path`` whole or not at all: a temporary file, fsync, then ``os.replace``. A write that fails (a full
+    disk) removes the temporary file and leaves ``path`` as it was (:func:`_write_error`); a process killed in the
+    middle leaves ``path.tmp``, which nothing reads and the next write replaces."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with _ctrl_c_deferred():
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            with open(tmp, "wb") as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+        except BaseException as error:
+            tmp.unlink(missing_ok=True)
+            raise _write_error(path, error) or error
         os.replace(tmp, path)
+
+
+def _write_json(path: Path, value, sort_keys: bool = True) -> None:
+    text = json.dumps(value, indent=2, sort_keys=sort_keys) + "\n"
+    _atomic_write_bytes(path, lambda f: f.write(text.encode()))
+
+
+def _append_whole(path: Path, text: str) -> None:
+    """Append ``text`` (whole lines) to ``path`` and sync it; if the write fails (a full disk), cut the file back to
+    its old end, so that no half line is left for a resume or the report to trip over, and raise a RunError."""
+    data = memoryview(text.encode())
+    with _ctrl_c_deferred(), open(path, "ab", buffering=0) as f:  # unbuffered: every byte is written here or not
+        end = f.seek(0, os.SEEK_END)
+        try:
+            while data:
+                data = data[f.write(data):]
+            os.fsync(f.fileno())
+        except OSError as error:
+            f.truncate(end)  # frees what the partial write took; if even this fails, resume drops a cut last line
+            raise _write_error(path, error) from error
+
+
+def _write_error(path: Path, error: BaseException) -> RunError | None:
+    """A RunError naming ``path`` and the OS's reason, for an OSError while writing it (torch.save's writer raises
+    a RuntimeError whose context is the OSError); None for any other error."""
+    cause = error
+    while cause is not None and not isinstance(cause, OSError):
+        cause = cause.__cause__ or cause.__context__
+    if cause is None:
+        return None
+    reason = os.strerror(cause.errno).lower() if cause.errno else str(cause)
+    run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+    return RunError(f"cannot write {path}: {reason}; the run folder keeps its last checkpoint and the rows before it, "
+                    f"and once the cause is fixed (room on the disk) the run goes on with: mtbench train --resume {run_dir}")
 
 
 @contextlib.contextmanager
@@ -261,21 +302,14 @@ class Run:
         _atomic_write_bytes(self.dir / "progress.csv", write)
 
     def append(self, row: dict, records: list[dict], kept: list[dict]) -> None:
-        """One iteration's kept episodes, eval lines and progress row, each file synced before the next."""
+        """One iteration's kept episodes, eval lines and progress row, each file written in one call and synced
+        before the next (:func:`_append_whole`: a failed write leaves no half line)."""
         if kept:
-            with open(self.dir / episodes.FILE, "a") as f:
-                f.write("".join(episodes.dumps(line) + "\n" for line in kept))
-                f.flush()
-                os.fsync(f.fileno())
-        with open(self.dir / "eval.jsonl", "a") as f:
-            for record in records:
-                f.write(json.dumps(record, sort_keys=True) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        with open(self.dir / "progress.csv", "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=self.columns).writerow({c: row.get(c, "") for c in self.columns})
-            f.flush()
-            os.fsync(f.fileno())
+            _append_whole(self.dir / episodes.FILE, "".join(episodes.dumps(line) + "\n" for line in kept))
+        _append_whole(self.dir / "eval.jsonl", "".join(json.dumps(record, sort_keys=True) + "\n" for record in records))
+        text = io.StringIO()
+        csv.DictWriter(text, fieldnames=self.columns).writerow({c: row.get(c, "") for c in self.columns})
+        _append_whole(self.dir / "progress.csv", text.getvalue())
 
 
 def _json_lines(path: Path, keep: Callable[[dict], bool]) -> list[str]:
@@ -346,7 +380,7 @@ def _record_device(run_dir: Path, cfg, start: int, used: str | None) -> None:
     if history[-1]["used"] == used:
         return
     config["devices"] = history + [{"from_iteration": start, "asked": cfg.device, "used": used}]
-    _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
+    _write_json(path, config)
 
 
 def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str | Path, resume: bool = False,
@@ -389,7 +423,7 @@ def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: 
                   "config": dataclasses.asdict(cfg), "versions": _versions(), "git_commit": _git_commit()}
         if used is not None:
             config["devices"] = [{"from_iteration": 0, "asked": cfg.device, "used": used}]
-        (run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        _write_json(run_dir / "config.json", config)
     torch.manual_seed(seed)
     algo = algorithm_cls(env_id, cfg, seed)
     try:
@@ -399,7 +433,7 @@ def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: 
         else:
             refs = reference_returns(env_id, cfg.reward_mode, algo.eval_test_tasks, cfg.max_path_length)
             if refs is not None:
-                refs_path.write_text(json.dumps(refs, indent=2) + "\n")
+                _write_json(refs_path, refs, sort_keys=False)
         run = Run(run_dir, _columns(_split_types(algo.dist), refs is not None, stat_names))
         start, elapsed = 0, 0.0
         state = load_checkpoint(run_dir) if resume else None
@@ -562,7 +596,7 @@ class AgentPlugin:
             cfg = self.config_class(**config["config"])  # checks the new values before anything is written
             _device_used(cfg)
             path = Path(run_dir) / "config.json"
-            _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
+            _write_json(path, config)
         return train(self.algorithm, cfg, env_id=config["env"], seed=config["seed"], preset=config["preset"],
                      out=run_dir, resume=True, stat_names=list(self.stat_names))
 

@@ -4,8 +4,11 @@ Every test that takes the ``algo`` fixture runs for each agent (PEARL, Modular P
 """
 
 import csv
+import errno
 import json
 import os
+import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -97,9 +100,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert main(["train", "--resume", str(out)]) == 0
-    assert rows(out) == rows(reference)
-    assert evals(out) == evals(reference)
-    assert kept(out) == kept(reference), "kept episodes duplicated or lost by a resume"
+    same_run(out, uninterrupted), "kept episodes duplicated or lost by a resume"
     assert [line["iteration"] for line in kept(out) if line["policy"] == "agent"] == sorted(list(range(6)) * 2)
 
 
@@ -405,3 +406,171 @@ def test_ctrl_c_while_a_file_is_written_waits_for_the_whole_file(tmp_path):
         runner._atomic_write_bytes(path, write)
     assert path.read_bytes() == b"first half, second half"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+# ----------------------------------------------------------------------------------------- faults
+FAULTY = [sys.executable, str(Path(__file__).with_name("faulty_train.py"))]  # mtbench train with a fault hook
+# Every fault comes in iteration 1 of 2 (keeping episodes at both), and is compared with this run's files.
+TRAIN = ["train", "pearl", "--env", ENV, "--preset", "smoke", "--seed", "0", "--set", "num_iterations=2",
+         "--set", "keep_episodes_every=1"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    return smoke(tmp_path_factory.mktemp("uninterrupted") / "run", iterations=2, keep_episodes_every=1)
+
+
+def same_run(run_dir, reference):
+    assert rows(run_dir) == rows(reference)
+    assert evals(run_dir) == evals(reference)
+    assert kept(run_dir) == kept(reference)
+
+
+def wait_for(path, proc, timeout=300):
+    """Poll until ``path`` exists, failing if ``proc`` ends first or the generous timeout passes."""
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before its fault came"
+        assert time.monotonic() < deadline, f"no {path.name} within {timeout} s"
+        time.sleep(0.02)
+
+
+def files_of(run_dir):
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(Path(run_dir).rglob("*")) if p.is_file()}
+
+
+def whole_lines(run_dir):
+    """Every line of the appended files ends with a newline and parses (no half line left)."""
+    for name in ("progress.csv", "eval.jsonl", episodes.FILE):
+        text = (Path(run_dir) / name).read_text()
+        assert text.endswith("\n"), f"{name} ends in half a line"
+        if name != "progress.csv":
+            [json.loads(line) for line in text.splitlines()]
+    header, *body = (Path(run_dir) / "progress.csv").read_text().splitlines()
+    assert all(line.count(",") == header.count(",") for line in body)
+
+
+def test_sigkill_while_the_checkpoint_is_written_keeps_the_previous_one_and_resume_completes(tmp_path, uninterrupted):
+    out, flag = tmp_path / "killed", tmp_path / "stopped"
+    # Stopped with 100 kB of iteration 1's checkpoint (some 600 kB) on disk, then killed.
+    proc = subprocess.Popen(FAULTY + ["--stop", "last.pt.tmp:2:100000", "--flag", str(flag), "--", *TRAIN,
+                                      "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for(flag, proc)
+    finally:
+        proc.kill()
+        proc.wait()
+    half = out / "checkpoints" / "last.pt.tmp"
+    assert half.stat().st_size >= 100000
+    assert runner.load_checkpoint(out)["iteration"] == 0, "the previous checkpoint, whole"
+    assert main(["train", "--resume", str(out)]) == 0
+    same_run(out, uninterrupted)
+    assert not half.exists(), "the half file was replaced by a whole checkpoint"
+
+
+def test_a_second_train_on_a_folder_being_trained_refuses_and_changes_nothing(tmp_path, uninterrupted):
+    """A real second process (``mtbench train --resume DIR``, and ``mtbench train ... --out DIR``) while the first
+    trains DIR, held just before its second checkpoint: both refuse, name the first's pid, write nothing."""
+    out, flag, go = tmp_path / "run", tmp_path / "held", tmp_path / "go"
+    first = subprocess.Popen(FAULTY + ["--stop", "last.pt.tmp:2:0", "--flag", str(flag), "--go", str(go), "--",
+                                       *TRAIN, "--out", str(out)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(flag, first)
+        before = files_of(out)
+        for args in (["train", "--resume", str(out)], [*TRAIN, "--out", str(out)]):
+            second = subprocess.run([sys.executable, "-m", "mtbench.cli", *args], capture_output=True, text=True,
+                                    timeout=300)
+            assert second.returncode == 2, second.stderr
+            assert f"{out} is in use by another mtbench train (pid {first.pid})" in second.stderr
+        assert files_of(out) == before
+        go.touch()
+        _, stderr = first.communicate(timeout=300)
+    finally:
+        first.kill()
+        first.wait()
+    assert first.returncode == 0, stderr
+    same_run(out, uninterrupted)
+
+
+def _can_mount_tmpfs(where):
+    if not shutil.which("unshare"):
+        return False
+    probe = subprocess.run(["unshare", "-rm", "sh", "-c", 'mount -t tmpfs -o size=1m tmpfs "$0"', str(where)],
+                           capture_output=True)
+    return probe.returncode == 0
+
+
+@pytest.mark.parametrize("target, written", [("last.pt.tmp", "checkpoints/last.pt"), ("eval.jsonl", "eval.jsonl")])
+def test_a_full_disk_stops_the_run_clearly_and_resume_goes_on_once_there_is_room(tmp_path, target, written,
+                                                                                   uninterrupted):
+    """A real full disk: the run folder on a 16 MB tmpfs mounted in a user and mount namespace (``unshare -rm``;
+    skipped where that is not allowed: the next test injects the error instead). Just before the runner opens
+    ``target`` in iteration 1 (of 2), a filler file takes every free byte; the run stops with an error naming
+    the file and the disk's reason, the folder keeps iteration 0's checkpoint and no half line or temporary
+    file, and once the filler is gone ``--resume`` gives the uninterrupted run. (Each iteration's eval lines
+    and checkpoint are more than a page, so their write cannot fit in the room a file's last page has left.)"""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not _can_mount_tmpfs(disk):
+        pytest.skip("this machine does not allow mounting a tmpfs in a user namespace")
+    out = tmp_path / "out"
+    out.mkdir()
+    run = disk / "run"
+    faulty = shlex.join(FAULTY + ["--fill", f"{target}:2", "--filler", str(disk / "filler"), "--then-resume", str(out),
+                                  "--", *TRAIN, "--out", str(run)])
+    script = f"mount -t tmpfs -o size=16m tmpfs {shlex.quote(str(disk))} && {faulty} 2> {shlex.quote(str(out / 'stderr'))}"
+    subprocess.run(["unshare", "-rm", "sh", "-c", script], check=True, timeout=600)
+    stderr = (out / "stderr").read_text()
+    assert (out / "rc").read_text().strip() == "2", stderr
+    assert f"cannot write {run / written}: no space left on device" in stderr
+    assert f"mtbench train --resume {run}" in stderr and "Traceback" not in stderr
+    after = out / "after"
+    assert runner.load_checkpoint(after)["iteration"] == 0
+    assert not (after / "checkpoints" / "last.pt.tmp").exists()
+    whole_lines(after)
+    assert (out / "resume-rc").read_text().strip() == "0", stderr
+    same_run(out / "final", uninterrupted)
+
+
+@pytest.mark.parametrize("name", ["progress.csv", "eval.jsonl", episodes.FILE])
+def test_an_append_that_meets_a_full_disk_leaves_no_half_line(tmp_path, monkeypatch, name, uninterrupted):
+    """An injected full disk (runner's open wrapped): iteration 1's write of ``name`` stores half its bytes and
+    then fails with ENOSPC, as a write to a full disk does. The error names the file, no half line is left,
+    and the run resumes to the uninterrupted one once writes work again."""
+    opened = []
+
+    class HalfThenFull:
+        def __init__(self, f):
+            self._f, self._failed = f, False
+
+        def write(self, data):
+            if self._failed:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            self._failed = True
+            return self._f.write(data[:len(data) // 2])
+
+        def __getattr__(self, attr):
+            return getattr(self._f, attr)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return self._f.__exit__(*exc)
+
+    def full_disk_open(file, *args, **kwargs):
+        f = open(file, *args, **kwargs)
+        opened.append(Path(file).name)
+        return HalfThenFull(f) if opened.count(name) == 2 and Path(file).name == name else f
+
+    monkeypatch.setattr(runner, "open", full_disk_open, raising=False)
+    out = tmp_path / "run"
+    with pytest.raises(runner.RunError, match=f"cannot write {out / name}: no space left on device"):
+        smoke(out, iterations=2, keep_episodes_every=1)
+    monkeypatch.undo()
+    whole_lines(out)
+    assert runner.load_checkpoint(out)["iteration"] == 0
+    assert main(["train", "--resume", str(out)]) == 0
+    same_run(out, uninterrupted)
