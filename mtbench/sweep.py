@@ -21,7 +21,17 @@ Every (algo, env, preset, grid point, seed) is one run folder ``DIR/<algo>-<env>
 made by ``mtbench train``, so ``mtbench report DIR`` works on a sweep directly. ``DIR/sweep.json``
 indexes the runs with their status (pending, finished, failed with its error). Running the same
 sweep again skips finished runs, resumes interrupted ones (``--resume``) and reports failed ones,
-retrying them only with ``--retry-failed``; nothing finished is recomputed.
+retrying them only with ``--retry-failed``; nothing finished is recomputed. A run counts as
+finished when its ``mtbench train`` exited 0 and its folder holds every iteration: a folder that
+only looks finished (its last row written, the sweep killed before that run's last checkpoint,
+or an index lost) is resumed, which completes it or, if it was whole, returns at once.
+
+One sweep process at a time per folder: a sweep holds ``DIR/sweep.lock`` (an flock the OS drops
+when the process ends, however it ends) while it runs, and a second ``mtbench sweep`` on the same
+folder refuses at once, naming the holder's pid, rather than run any run a second time or
+rewrite the index under the first (for more parallel runs, raise ``--workers`` or use the Ray
+engine). Each run folder also has its own lock (``train.lock``, :mod:`baselines.runner`), so a
+``mtbench train --resume`` by hand on a run the sweep is training fails that run, not its files.
 
 The local engine (the default) runs each run as a ``mtbench train`` subprocess in a pool sized to
 the machine (cores ÷ threads per run), with ``OMP_NUM_THREADS`` and ``OMP_WAIT_POLICY=PASSIVE`` set
@@ -34,7 +44,9 @@ another process holds a core and the threads spin). The Ray engine (``--engine r
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import itertools
 import json
 import os
@@ -160,7 +172,9 @@ def load_spec(path: str | Path, agents: dict) -> list[RunSpec]:
 
 
 def run_state(run_dir: Path) -> str:
-    """'finished' (every configured iteration logged), 'interrupted' (a run folder short of that) or 'pending'."""
+    """'finished' (every configured iteration logged, and a checkpoint), 'interrupted' (a run folder short of that)
+    or 'pending'. A folder killed after its last row and before its last checkpoint reads 'finished' too (reading
+    the checkpoint's iteration would take torch): :func:`sweep` asks its index as well."""
     config = run_dir / "config.json"
     if not config.exists():
         return "pending"
@@ -213,18 +227,47 @@ def sweep(spec_path: str | Path, out: str | Path, *, engine: str = "local", work
     spec_path, out = Path(spec_path), Path(out)
     runs = load_spec(spec_path, agents)
     out.mkdir(parents=True, exist_ok=True)
+    with _locked(out):
+        return _sweep(runs, spec_path, out, engine=engine, workers=workers, retry_failed=retry_failed,
+                      address=address, progress=progress)
+
+
+LOCK = "sweep.lock"  # held while a sweep process runs the folder's runs (see _locked)
+
+
+@contextlib.contextmanager
+def _locked(out: Path):
+    """Hold the sweep folder's lock for the body; a SweepError if another sweep process holds it."""
+    with open(out / LOCK, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            raise SweepError(f"{out} is in use by another mtbench sweep (pid {holder}); it runs every run of its spec: "
+                             "wait for it to end (running the sweep again then finishes whatever is left), "
+                             "or pass another -o") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        yield
+
+
+def _sweep(runs: list[RunSpec], spec_path: Path, out: Path, *, engine: str, workers: int | None, retry_failed: bool,
+           address: str | None, progress: bool) -> list[RunSpec]:
     previous = _previous(out)
     threads = int(runs[0].overrides["num_threads"])
     todo = []
     for run in runs:
         state = run_state(out / run.name)
         before = previous.get(run.name, {})
-        if state == "finished":
+        if state == "finished" and before.get("status") == "finished":  # its train exited 0 (see the docstring)
             run.status = "finished"
-        elif before.get("status") == "failed" and not retry_failed:
+        elif before.get("status") == "failed" and not retry_failed and state != "finished":
             run.status, run.error = "failed", before.get("error")
-        else:
-            run.status = state
+        else:  # a folder that only looks finished is unconfirmed until its resume exits 0
+            run.status = "interrupted" if state == "finished" else state
             todo.append(run)
     _write_index(out, spec_path, runs)
     if workers is None:

@@ -10,9 +10,9 @@ import time
 
 import pytest
 
-from baselines import pearl
+from baselines import pearl, runner
 from mtbench.cli import main
-from mtbench.sweep import SweepError, load_spec, sweep
+from mtbench.sweep import SweepError, load_spec, run_state, sweep
 
 TIME_COLUMNS = {"time_total_s", "time_collect_s", "time_train_s", "time_eval_s"}
 SPEC = """
@@ -136,3 +136,67 @@ def test_the_ray_engine_gives_the_same_run_folders(spec, tmp_path):
         assert rows(out / run.name) == rows(direct)
     again = sweep(spec(), out, engine="ray", workers=2, progress=False)  # nothing left to do
     assert [r.status for r in again] == ["finished"] * 4
+
+
+ONE_SEED = """
+algos = ["pearl"]
+envs = ["mtbench/PointGoal-v0"]
+presets = ["smoke"]
+seeds = {seeds}
+threads = 1
+[set]
+num_iterations = {{iterations}}
+"""
+
+
+def test_a_run_killed_between_its_last_row_and_its_last_checkpoint_is_resumed_not_counted(spec, tmp_path,
+                                                                                          monkeypatch):
+    """The window a sweep killed late in a run leaves: every row written, the last checkpoint not. The folder
+    looks finished, so the sweep does not take its word for it: it resumes the run, which redoes that last
+    iteration once, and only then counts it finished."""
+    path, out = spec(iterations=2, text=ONE_SEED.format(seeds="[0]")), tmp_path / "sw"
+    (run,) = load_spec(path, {"pearl": pearl.plugin})
+
+    class Killed(Exception):
+        pass
+
+    def killed_at_the_last(run_dir, state):
+        if state["iteration"] == 1:
+            raise Killed  # where a SIGKILL of the sweep would have stopped it
+        save_checkpoint(run_dir, state)
+
+    save_checkpoint = runner.save_checkpoint
+    monkeypatch.setattr(runner, "save_checkpoint", killed_at_the_last)
+    with pytest.raises(Killed):
+        pearl.plugin.train(run.env, run.preset, run.seed, out / run.name, run.overrides)
+    monkeypatch.undo()
+    assert run_state(out / run.name) == "finished", "it looks finished"
+    assert runner.load_checkpoint(out / run.name)["iteration"] == 0
+    (done,) = sweep(path, out, progress=False)
+    assert done.status == "finished"
+    assert runner.load_checkpoint(out / run.name)["iteration"] == 1
+    assert [int(r["iteration"]) for r in rows(out / run.name)] == [0, 1]
+    assert json.loads((out / "sweep.json").read_text())["runs"][0]["status"] == "finished"
+
+
+def test_a_second_sweep_on_a_folder_in_use_refuses_and_every_run_is_trained_once(spec, tmp_path):
+    path, out = spec(iterations=2, text=ONE_SEED.format(seeds="[0, 1]")), tmp_path / "sw"
+    first = subprocess.Popen([sys.executable, "-m", "mtbench.cli", "sweep", str(path), "-o", str(out), "--workers", "1"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not (out / "pearl-PointGoal-smoke-s0" / "progress.csv").exists():
+        assert first.poll() is None and time.monotonic() < deadline, "the first sweep ended before its first run"
+        time.sleep(0.02)
+    second = subprocess.run([sys.executable, "-m", "mtbench.cli", "sweep", str(path), "-o", str(out)],
+                            capture_output=True, text=True, timeout=300)
+    if second.returncode != 2 and first.poll() is not None:
+        pytest.skip("the first sweep ended before the second one started")
+    assert second.returncode == 2, second.stderr
+    assert f"{out} is in use by another mtbench sweep (pid {first.pid})" in second.stderr
+    _, stderr = first.communicate(timeout=300)
+    assert first.returncode == 0, stderr
+    index = json.loads((out / "sweep.json").read_text())
+    assert [r["status"] for r in index["runs"]] == ["finished", "finished"]
+    for name in ("pearl-PointGoal-smoke-s0", "pearl-PointGoal-smoke-s1"):
+        assert [int(r["iteration"]) for r in rows(out / name)] == [0, 1]
+    assert sweep(path, out, progress=False)[0].status == "finished", "the lock went with the first sweep"
