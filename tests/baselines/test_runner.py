@@ -100,7 +100,9 @@ def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert main(["train", "--resume", str(out)]) == 0
-    same_run(out, uninterrupted), "kept episodes duplicated or lost by a resume"
+    assert rows(out) == rows(reference)
+    assert evals(out) == evals(reference)
+    assert kept(out) == kept(reference), "kept episodes duplicated or lost by a resume"
     assert [line["iteration"] for line in kept(out) if line["policy"] == "agent"] == sorted(list(range(6)) * 2)
 
 
