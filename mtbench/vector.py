@@ -6,6 +6,8 @@ the spec's ``vector_entry_point``), not a SyncVectorEnv of Python objects:
 - one task per sub-env: ``reset(seed=s, options={"tasks": [t_0, ..., t_{N-1}]})`` or
   :meth:`TaskVectorEnv.set_tasks`; ``infos["task_type"]`` and ``infos["task_index"]`` are arrays
   (object and int, with gymnasium's ``_key`` masks) in every reset and step info;
+- ``reset(options={"reset_mask": m})`` resets only the sub-envs where ``m`` is True; the others go on
+  from where they are, and reset returns their last observation (that of the last step or reset);
 - gymnasium's SAME_STEP autoreset: a sub-env whose episode ends is reset within the same step,
   and its real last observation is in ``infos["final_obs"]`` (its info in ``infos["final_info"]``),
   which is what an off-policy replay buffer needs; ``infos["final_info"]["body_pose"]`` holds the
@@ -168,10 +170,12 @@ class TaskVectorEnv(VectorEnv):
                 obs, _ = env.reset(seed=seeds[i])
                 self._elapsed[i] = 0
             else:
-                obs = env._observe()
+                obs = self._last_obs[i]  # not every family can compute its observation apart from a step
             observations.append(obs)
         self._has_reset = True
-        return np.stack(observations), self._task_infos()
+        obs = np.stack(observations)
+        self._last_obs = obs.copy()
+        return obs, self._task_infos()
 
     # Step.
     def _check_actions(self, actions) -> np.ndarray:
@@ -221,6 +225,7 @@ class TaskVectorEnv(VectorEnv):
                 self._elapsed[i] = 0
             infos.update(final_obs=final_obs, _final_obs=done.copy(), final_info=final_info,
                          _final_info=done.copy())
+        self._last_obs = obs.copy()  # a copy: the caller may write into the array it gets
         return obs, rewards, terminated, truncated, infos
 
     def _step_batched(self, actions: np.ndarray):

@@ -146,6 +146,22 @@ def test_reset_mask_resets_only_the_masked_sub_envs():
     vec.close()
 
 
+@pytest.mark.parametrize("env_id", ["mtbench/PointDirGoal-v0", "mtbench/MetaWorldReachPush-v0"])
+def test_reset_mask_works_for_families_that_compute_no_observation_apart(env_id):
+    """Point and Meta-World have no ``_observe``: a sub-env left out of the mask keeps its last observation
+    (found by benchmarks/soak.py, where such a reset raised AttributeError)."""
+    vec = gym.make_vec(env_id, num_envs=3)
+    vec.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = vec.step(np.full(vec.action_space.shape, 0.5))
+    kept = obs.copy()
+    obs[:] = np.nan  # what the caller does to its arrays is not the env's observation
+    again, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(again[[0, 2]], kept[[0, 2]])
+    assert not np.array_equal(again[1], kept[1])
+    vec.close()
+
+
 def test_divergence_in_one_sub_env():
     vec = gym.make_vec("mtbench/WheelDir-v0", num_envs=4)
     vec.reset(seed=0)
