@@ -173,9 +173,20 @@ instead of Meta-World's env-by-env order; the subsets are ML1 splits of several 
 draws fresh goals uniformly from the type's reset space with an explicit generator (Meta-World
 draws them with ``np.random``).
 
+Endless redraws: the resets of 21 types (push, reach, pick-place, coffee-push, ...) redraw the
+rand_vec until the object and the goal are apart (0.1 to 0.25 m, or away from a fixed point), and
+with a task set, the rand_vec is fixed, so a reset of a task Meta-World would have redrawn loops
+forever. Meta-World's own goals never are such; a uniform draw from the reset space can be.
+``sample`` therefore keeps only rand_vecs that Meta-World's own reset takes (probed on an idle env of
+the pool: no condition is copied), redrawing a rejected one from a generator seeded by it, so every
+other sampled task stays what it was. A task that would loop anyway (a hand-made one) makes reset
+raise ValueError instead of hanging.
+
 ## Version history
 
-- v0: first release (metaworld 3.1.1).
+- v0: first release (metaworld 3.1.1). On 2026-12-16 ``sample`` stopped returning the tasks whose reset
+  looped forever (Endless redraws, above; found by ``benchmarks/soak.py``); every task it gave that
+  could be reset is unchanged, so the version is not bumped.
 """
 
 from __future__ import annotations
@@ -303,9 +314,65 @@ def _round_robin(types: tuple[str, ...], goals: dict[str, list]) -> list[tuple[s
     return [(t, {"rand_vec": goals[t][k]}) for k in range(per_type) for t in types]
 
 
-def _sampler(low, high):
+class _EndlessRedraw(Exception):
+    """Meta-World's reset asked for a new rand_vec while the task fixes it: it would ask forever."""
+
+
+def _refuse_endless_redraws(env) -> None:
+    """Make ``env``'s reset raise :class:`_EndlessRedraw` where it would loop (module docstring: Endless redraws).
+
+    Every ``reset_model`` draws the rand_vec once and draws again only to replace one it rejects; with a
+    task set, each draw returns the same vector, so a second draw in one ``reset_model`` never ends.
+    The wrappers hold the env by weak reference, so that they make no reference cycle.
+    """
+    cls, ref = type(env), weakref.ref(env)
+
+    def reset_model():
+        me = ref()
+        me._mtbench_draws = 0
+        return cls.reset_model(me)
+
+    def draw():
+        me = ref()
+        me._mtbench_draws += 1
+        if me._mtbench_draws > 1 and me._freeze_rand_vec:
+            raise _EndlessRedraw
+        return cls._get_state_rand_vec(me)
+
+    env.reset_model, env._get_state_rand_vec = reset_model, draw
+
+
+def _mw_task(env_name: str, rand_vec, env_cls):
+    data = {"rand_vec": np.array(rand_vec), "env_cls": env_cls, "partially_observable": True}
+    return _metaworld().Task(env_name=env_name, data=pickle.dumps(data))
+
+
+def _reset_accepts(env_name: str, rand_vec: np.ndarray) -> bool:
+    """Whether Meta-World's reset of ``env_name`` takes ``rand_vec`` as it is, tried on an idle env of the pool."""
+    key = (env_name, None, 480, 480)  # a MetaWorldEnv's own key when it does not render
+    cls = _metaworld().ALL_V3_ENVIRONMENTS[env_name]
+    env = _POOL.take(key, lambda: cls(render_mode=None, width=480, height=480))
+    try:
+        env.set_task(_mw_task(env_name, rand_vec, type(env)))
+        env.reset_model()
+        return True
+    except _EndlessRedraw:
+        return False
+    finally:
+        _POOL.give(key, env)
+
+
+def _sampler(env_name: str, low, high):
     low, high = np.asarray(low), np.asarray(high)
-    return lambda rng: {"rand_vec": rng.uniform(low, high)}
+
+    def sample(rng: np.random.Generator) -> dict:
+        rand_vec, redraws = rng.uniform(low, high), None
+        while not _reset_accepts(env_name, rand_vec):
+            # Redraws come from their own generator, so that ``rng`` gives every later task as before.
+            redraws = redraws or np.random.default_rng(rand_vec.view(np.uint32))
+            rand_vec = redraws.uniform(low, high)
+        return {"rand_vec": rand_vec}
+    return sample
 
 
 def task_distribution(benchmark: str, types=None, seed: int = 0) -> TaskDistribution:
@@ -330,7 +397,7 @@ def _task_distribution(benchmark: str, types: tuple[str, ...] | None, seed: int)
                          f"with at least one train type {list(SPLIT_TYPES[benchmark][0])} and one test type "
                          f"{list(SPLIT_TYPES[benchmark][1])}")
     data = load_goals(benchmark, seed)
-    kinds = [TaskType(t, ("rand_vec",), _sampler(*data["reset_space"][t]), ((len(data["reset_space"][t][0]),),))
+    kinds = [TaskType(t, ("rand_vec",), _sampler(t, *data["reset_space"][t]), ((len(data["reset_space"][t][0]),),))
              for t in every if t in chosen]
     return TaskDistribution.from_splits(f"metaworld-{benchmark}", kinds, _round_robin(train_types, data["train"]),
                                         _round_robin(test_types, data["test"]), seed=seed)
@@ -365,6 +432,7 @@ class _Pool:
             if idle:
                 return idle.pop()
         env = make()
+        _refuse_endless_redraws(env)
         self._made.add(env)
         return env
 
@@ -421,20 +489,27 @@ class MetaWorldEnv(TaskEnv):
                 _POOL.give(self._mw_key, self._mw)
             cls = self._mw_module.ALL_V3_ENVIRONMENTS[task.type]
             self._mw, self._mw_key = _POOL.take(key, lambda: cls(**self._render_kwargs)), key
-        data = {"rand_vec": np.array(task.params["rand_vec"]), "env_cls": type(self._mw), "partially_observable": True}
-        self._mw.set_task(self._mw_module.Task(env_name=task.type, data=pickle.dumps(data)))
+        self._mw.set_task(_mw_task(task.type, task.params["rand_vec"], type(self._mw)))
         self._scene_stale = self._has_reset
+
+    def _reset_mw(self):
+        try:
+            return self._mw.reset()
+        except _EndlessRedraw:
+            raise ValueError(f"Meta-World's {self.task.type} reset rejects this task's rand_vec "
+                             f"{list(self.task.params['rand_vec'])} (object and goal too close) and, as the task "
+                             f"fixes it, would redraw it forever; use a task from sample() or the splits") from None
 
     def _reset_state(self) -> np.ndarray:
         self._mw.seed(int(self.np_random.integers(2**31)))
-        obs, _ = self._mw.reset()
+        obs, _ = self._reset_mw()
         self._scene_stale = False
         self._succeeded = False
         return obs
 
     def _transition(self, action: np.ndarray):
         if self._scene_stale:  # set_task between resets: the new task starts from its own scene
-            self._mw.reset()
+            self._reset_mw()
             self._scene_stale = self._succeeded = False
         obs, reward, _, truncated, info = self._mw.step(action)
         reward = float(reward)

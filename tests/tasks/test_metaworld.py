@@ -220,3 +220,58 @@ def test_envs_share_a_pool_and_a_reused_instance_changes_nothing(make_env):
         np.testing.assert_array_equal(obs, ref_obs)
         assert reward == ref_reward
     ref.close()
+
+
+class _Hung(Exception):
+    pass
+
+
+def _within(seconds, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)``, or _Hung after ``seconds`` (Meta-World's redraw loop is Python, so a signal
+    interrupts it)."""
+    import signal
+
+    def hung(*_):
+        raise _Hung(f"{fn} still running after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def test_a_task_whose_reset_would_redraw_forever_is_an_error_not_a_hang(make_env):
+    """push-v3's reset redraws the rand_vec until the puck and the goal are 0.15 m apart; a task fixes it."""
+    env = make_env("mtbench/MetaWorldReachPush-v0")
+    dist = env.unwrapped.task_distribution
+    good = dist.train_tasks[1]
+    assert good.type == "push-v3"
+    vec = list(good.params["rand_vec"])
+    bad = mtbench.Task("push-v3", {"rand_vec": vec[:3] + vec[:2] + vec[5:]}, 0, "sampled", dist.name)
+    with pytest.raises(ValueError, match=r"push-v3 reset rejects this task's rand_vec .* would redraw it forever"):
+        _within(60, env.reset, seed=0, options={"task": bad})
+    obs, _ = _within(60, env.reset, seed=0, options={"task": good})  # the env still works
+    env.step(np.zeros(4))
+    env.unwrapped.set_task(bad)
+    with pytest.raises(ValueError, match="would redraw it forever"):
+        _within(60, env.step, np.zeros(4))  # a switch between resets resets the scene at the next step
+
+
+def test_sample_gives_only_tasks_metaworld_can_reset_and_keeps_the_others(make_env, monkeypatch):
+    env = make_env("mtbench/MetaWorldReachPush-v0")
+    dist = env.unwrapped.task_distribution
+    sampled = _within(120, dist.sample, 40, seed=0)
+    for task in sampled:
+        _within(60, env.reset, seed=0, options={"task": task})
+    monkeypatch.setattr(mtmw, "_reset_accepts", lambda env_name, rand_vec: True)  # the uniform draws of before
+    uniform = dist.sample(40, seed=0)
+    replaced = [i for i, (a, b) in enumerate(zip(sampled, uniform)) if a != b]
+    assert replaced, "seed 0 draws no rand_vec that Meta-World rejects: pick a seed that does"
+    for i in replaced:
+        rand_vec = np.array(uniform[i].params["rand_vec"])
+        assert np.linalg.norm(rand_vec[:2] - rand_vec[3:5]) < 0.15  # push's and reach's rejection
+    assert len(replaced) < len(sampled) // 2
+
