@@ -537,6 +537,9 @@ class MetaWorldEnv(TaskEnv):
     def render(self):
         if self.render_mode is None:
             raise RuntimeError("render() needs a render_mode; make the env with render_mode='rgb_array'")
+        # gymnasium's renderer makes its EGL context current only when it holds several viewers: after any
+        # other env rendered, it would draw into that env's context (a black frame).
+        self._mw.mujoco_renderer._get_viewer(self.render_mode).make_context_current()
         frame = self._mw.render()
         close_before_egl_exits(_POOL.close_all)  # gymnasium makes the EGL context at the first render
         return frame

@@ -275,3 +275,16 @@ def test_sample_gives_only_tasks_metaworld_can_reset_and_keeps_the_others(make_e
         assert np.linalg.norm(rand_vec[:2] - rand_vec[3:5]) < 0.15  # push's and reach's rejection
     assert len(replaced) < len(sampled) // 2
 
+
+def test_a_frame_is_the_same_after_another_env_rendered(make_env):
+    """gymnasium's MuJoCo renderer makes its EGL context current only when it holds several viewers, so a
+    Meta-World env rendered after any other env rendered drew into that env's context: a black frame (found by
+    benchmarks/soak.py's render loops)."""
+    env = make_env("mtbench/MetaWorldReachPush-v0", render_mode="rgb_array", width=64, height=64)
+    other = make_env("mtbench/WheelGoal-v0", render_mode="rgb_array", width=64, height=64)
+    env.reset(seed=0)
+    other.reset(seed=0)
+    first = env.render()
+    assert first.any()
+    other.render()
+    np.testing.assert_array_equal(env.render(), first)
