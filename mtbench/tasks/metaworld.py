@@ -163,7 +163,8 @@ A Meta-World env is about 30 MB. An mtbench env holds only its current type's, t
 shared by the process and handed back when the type changes, so a vector env over ML45 holds one
 per sub-env in use plus at most 2 idle ones per type (``_Pool``), where one per sub-env and type
 would be 24 GB for 16 sub-envs. Meta-World rebuilds an env's whole state from the task at reset,
-so which instance serves a task changes nothing (a test checks this).
+so which instance serves a task changes nothing (a test checks this). A rendering env's Meta-World
+env goes back to the pool when the type changes, but ``close()`` closes it, with its EGL context.
 
 ## Provenance and deliberate deviations
 
@@ -546,7 +547,10 @@ class MetaWorldEnv(TaskEnv):
 
     def close(self):
         if self._mw is not None:
-            _POOL.give(self._mw_key, self._mw)
+            if self.render_mode is None:
+                _POOL.give(self._mw_key, self._mw)
+            else:  # what close() releases includes the EGL context, which an idle env would keep
+                self._mw.close()
             self._mw, self._mw_key = None, None
         super().close()
 

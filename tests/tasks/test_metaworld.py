@@ -3,6 +3,7 @@ import subprocess
 import sys
 import warnings
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -288,3 +289,23 @@ def test_a_frame_is_the_same_after_another_env_rendered(make_env):
     assert first.any()
     other.render()
     np.testing.assert_array_equal(env.render(), first)
+
+
+def _live_gl_contexts():
+    import gc
+
+    from mujoco.egl import GLContext
+    gc.collect()
+    return sum(1 for o in gc.get_objects() if isinstance(o, GLContext) and o._context)
+
+
+def test_close_releases_the_egl_context_of_a_rendering_env():
+    """A closed rendering env kept its EGL context in the pool's idle env until the interpreter exited (found by
+    benchmarks/soak.py's render loop)."""
+    before = _live_gl_contexts()
+    for _ in range(2):
+        env = gym.make("mtbench/MetaWorldReachPush-v0", render_mode="rgb_array", width=32, height=32)
+        env.reset(seed=0)
+        assert env.render().any()
+        env.close()
+        assert _live_gl_contexts() == before
