@@ -15,7 +15,8 @@ switches task mid-episode with ``set_task`` now and then; the vector env resets 
 1 to ``max_episode_steps`` steps, so sub-envs also end episodes by SAME_STEP autoreset, and calls
 ``set_tasks`` mid-period. Measured per id:
 
-- resident memory (``VmRSS`` of ``/proc/self/status``) after a warm-up (a reset of each env to every
+- resident memory (``VmRSS`` of ``/proc/self/status``, after ``gc.collect()`` and glibc's
+  ``malloc_trim(0)``: :func:`resources`) after a warm-up (a reset of each env to every
   task of the cycle, so that Meta-World's pool holds an env of every type, then the first quarter of
   the steps, the same workload) and at the end: its growth is what a leak per step would show;
 - open file descriptors (``/proc/self/fd``), native threads (``Threads`` of ``/proc/self/status``)
@@ -61,6 +62,7 @@ Thresholds (what :func:`problems` holds a result to):
 from __future__ import annotations
 
 import argparse
+import ctypes
 import faulthandler
 import gc
 import json
@@ -125,10 +127,20 @@ def arena_mb(*envs) -> float:
     return sum(d.maxuse_arena + d.maxuse_stack for d in datas) / 2**20
 
 
+def _malloc_trim() -> None:
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: RSS then includes what the allocator keeps
+        pass
+
+
 def resources() -> dict[str, float]:
     """This process now: RSS (MB), native and Python threads, open fds, live EGL contexts, Meta-World envs.
-    Collects garbage first, so that what a dropped env held is counted only if something still holds it."""
+    Collects garbage first, so that what a dropped env held is counted only if something still holds it, and
+    has glibc return its free memory (``malloc_trim(0)``), so that RSS is memory in use: without it, RSS after
+    Meta-World envs are closed and made again moves by 50 to 250 MB with nothing leaked."""
     gc.collect()
+    _malloc_trim()
     with open("/proc/self/status") as f:
         status = dict(line.split(":", 1) for line in f.read().splitlines() if ":" in line)
     return {"rss_mb": int(status["VmRSS"].split()[0]) / 1024, "threads": int(status["Threads"]),
