@@ -7,6 +7,12 @@ from benchmarks import soak
 
 pytestmark = pytest.mark.soak
 
+
+@pytest.fixture(scope="module", autouse=True)
+def _families_imported():
+    """As the script does: a thread that a family's package starts at import is not an id's."""
+    soak._import_families()
+
 IDS = ["mtbench/PointDirGoal-v0", "mtbench/WheelDirGoal-v0", "mtbench/AntGoal-v0", "mtbench/PusherBlocks-v0",
        "mtbench/DMCHopper-v0", "mtbench/MetaWorldReachPush-v0"]
 
@@ -20,8 +26,10 @@ def test_an_id_soaked_stays_flat_and_finite(env_id):
 
 
 def test_making_and_closing_stays_flat():
-    soak.first_frames()
-    results = soak.make_close_loops(times=3, warmup=1)
+    # dm-control renders through the MuJoCo base's renderer code (released_renderer); the script covers it
+    render_ids = ("mtbench/WheelGoal-v0", "mtbench/MetaWorldReachPush-v0")
+    soak.first_frames(render_ids)
+    results = soak.make_close_loops(times=4, render_ids=render_ids, warmup=2)
     assert [p for r in results for p in soak.problems(r)] == []
 
 
