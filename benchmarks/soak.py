@@ -45,9 +45,9 @@ Thresholds (what :func:`problems` holds a result to):
 - RSS growth after warm-up of at most ``RSS_GROWTH_MB`` (8 MB) per id and per loop. A leak of one
   observation-sized array per step (about 200 bytes with its header) over the 30,000 or more
   measured steps of an id in the full run is 6 MB or more, and one MjData or renderer per env made in
-  the loops is 100 × (0.1 to 30) MB; while without any leak, glibc's and Python's allocators move RSS
-  by a few MB (arenas kept or returned, the Meta-World pool's idle envs, numpy's caches: up to 3 MB
-  growth was seen over the ids of the full run, see the README). The short test runs too few
+  the loops is 100 × (0.1 to 30) MB; while without any leak, RSS (memory in use, after
+  ``malloc_trim``) moved by at most 0.1 MB over the full run's ids and 1 MB over its loops (the
+  README), and Python's and numpy's caches may take a few MB more elsewhere. The short test runs too few
   steps to see a per-step leak of that size; it catches leaks per env, per episode and per task
   switch, which its episodes and switches are many of. Meta-World ids may also grow by
   ``METAWORLD_ENV_MB`` (40 MB: an env is about 30) for each Meta-World env the pool makes after the
