@@ -403,7 +403,7 @@ def _record_tasks(run_dir: Path, algo) -> None:
                        "resume it with the version that made it")
     if "tasks" not in config:
         config["tasks"] = now
-        _atomic_write_bytes(path, lambda f: f.write((json.dumps(config, indent=2, sort_keys=True) + "\n").encode()))
+        _write_json(path, config)
 
 
 def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str | Path, resume: bool = False,
