@@ -538,9 +538,13 @@ def read_config(run_dir: str | Path) -> dict:
         config = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise RunError(f"{path} is corrupt: {error}") from error
+    if not isinstance(config, dict):
+        raise RunError(f"{path} is corrupt: a JSON object is expected, got {type(config).__name__}")
     missing = [k for k in ("algo", "env", "seed", "preset", "config") if k not in config]
     if missing:
         raise RunError(f"{path} lacks {missing}")
+    if not isinstance(config["config"], dict):
+        raise RunError(f"{path} is corrupt: 'config' must be an object of field values, got {config['config']!r:.80}")
     return config
 
 

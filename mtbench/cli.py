@@ -110,9 +110,13 @@ def _run_algo(run_dir: str) -> str:
     if not path.exists():
         raise ValueError(f"{run_dir} is not a run folder: it has no config.json")
     try:
-        return json.loads(path.read_text())["algo"]
-    except (json.JSONDecodeError, KeyError) as error:
-        raise ValueError(f"{path} is corrupt or lacks 'algo': {error}") from None
+        config = json.loads(path.read_text())
+        algo = config["algo"]
+    except (json.JSONDecodeError, KeyError, TypeError) as error:  # TypeError: JSON, but not an object
+        raise ValueError(f"{path} is corrupt or lacks 'algo': {type(error).__name__}: {error}") from None
+    if not isinstance(algo, str):
+        raise ValueError(f"{path} is corrupt: 'algo' must be an agent's name, got {algo!r:.80}")
+    return algo
 
 
 def _train(args: argparse.Namespace) -> int:

@@ -160,6 +160,13 @@ def test_corrupt_files_are_reported(tmp_path, algo):
         PLUGINS[algo].resume(out)
     (out / "config.json").write_text("{")
     assert main(["train", "--resume", str(out)]) == 2
+    for wrong, says in (("[1, 2]", "a JSON object is expected, got list"), (
+            '{"algo": "pearl", "env": "mtbench/PointGoal-v0", "seed": 0, "preset": "smoke", "config": [1]}',
+            "'config' must be an object")):
+        (out / "config.json").write_text(wrong)
+        with pytest.raises(runner.RunError, match=says):
+            runner.read_config(out)
+        assert main(["eval", str(out)]) == 2 and main(["train", "--resume", str(out)]) == 2
     with pytest.raises(runner.RunError, match="already holds a run"):
         smoke(out, algo=algo)
 
