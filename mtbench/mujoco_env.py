@@ -124,19 +124,24 @@ class MujocoEnv(TaskEnv):
         width, height: rendered image size in pixels.
         camera: a camera name in the model, -1 for the free camera, or a ``mujoco.MjvCamera``.
         shadows: render shadows (slow in software).
+        post_step: a MuJoCo function ``f(model, data)`` run after every step's ``mj_step`` (the Ant's
+            ``mj_rnePostConstraint``, for its contact forces), or None. It is data, not an override, so
+            that the vector env can run it in its own physics loop.
     """
 
     metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 20}
 
     def __init__(self, model_file: str | mujoco.MjModel, frame_skip: int, *, task_distribution: TaskDistribution,
                  reward_mode: str, render_mode: str | None = None, width: int = 480, height: int = 480,
-                 camera: str | int | mujoco.MjvCamera = -1, shadows: bool = False):
+                 camera: str | int | mujoco.MjvCamera = -1, shadows: bool = False,
+                 post_step: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None):
         if isinstance(model_file, mujoco.MjModel):
             self.model = model_file
         else:
             self.model = mujoco.MjModel.from_xml_path(asset_path(model_file))
         self.data = mujoco.MjData(self.model)
         self.frame_skip = int(frame_skip)
+        self.post_step = post_step
         if self.frame_skip < 1:
             raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
         self._dt = self.model.opt.timestep * self.frame_skip  # `model.opt` builds a wrapper per access
@@ -181,10 +186,18 @@ class MujocoEnv(TaskEnv):
         """Apply ``action`` as controls for ``frame_skip`` steps; True if the physics diverged."""
         self._ctrl[:] = action
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        if self.post_step is not None:
+            self.post_step(self.model, self.data)
         if self._divergence_counts.tolist() == _NO_DIVERGENCE:
             return False
         self._divergence_counts[:] = 0  # so that the next divergence shows again
         return True
+
+    @classmethod
+    def batch_readouts(cls, env: MujocoEnv) -> list[np.ndarray]:
+        """The live views of ``env``'s MjData, beyond qpos and qvel, that ``batch_transition`` reads after a
+        step (its ``readouts``, row i from sub-env i, flattened and in this order); none by default."""
+        return []
 
     def _diverged(self):
         """The step result that ends an episode whose physics diverged (see the module docstring)."""

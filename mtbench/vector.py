@@ -36,12 +36,15 @@ should keep torch and OpenMP at one thread during collection (``torch.set_num_th
 
 from __future__ import annotations
 
+import itertools
+import operator
 import os
+import threading
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -58,8 +61,17 @@ def _resolve(entry_point: str) -> type[TaskEnv]:
     return getattr(__import__(module, fromlist=[name]), name)
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity, where the platform has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS and Windows have no sched_getaffinity
+        return os.cpu_count() or 1
+
+
 def default_num_threads(num_envs: int) -> int:
-    return 1 if num_envs < 4 else max(1, min(2, os.cpu_count() or 1))
+    """One physics thread per available core, with at least two sub-envs each (so 1 for fewer than 4)."""
+    return max(1, min(available_cores(), num_envs // 2))
 
 
 class TaskVectorEnv(VectorEnv):
@@ -96,18 +108,50 @@ class TaskVectorEnv(VectorEnv):
         self._batched = isinstance(first, MujocoEnv)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._has_reset = False
-        if self._batched:
-            self._qpos0 = np.empty((self.num_envs, first.model.nq))
-            self._qpos = np.empty((self.num_envs, first.model.nq))
-            self._qvel = np.empty((self.num_envs, first.model.nv))
-            self._diverged = np.zeros(self.num_envs, dtype=bool)
+        low, high = getattr(first.action_space, "low", None), getattr(first.action_space, "high", None)
+        uniform = low is not None and low.size and (low == low.flat[0]).all() and (high == high.flat[0]).all()
+        self._uniform_bounds = (float(low.flat[0]), float(high.flat[0])) if uniform else None
         threads = default_num_threads(self.num_envs) if num_threads is None else int(num_threads)
         if threads < 1:
             raise ValueError(f"num_threads must be at least 1, got {num_threads!r}")
         bounds = np.linspace(0, self.num_envs, min(threads, self.num_envs) + 1).astype(int)
         self._chunks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
-        self._pool = ThreadPoolExecutor(len(self._chunks) - 1) if len(self._chunks) > 1 else None
+        self._workers = [_Worker() for _ in self._chunks[1:]] if self._batched else []
+        if self._batched:
+            self._init_physics()
         self._refresh_tasks()
+
+    def _init_physics(self) -> None:
+        """The arrays and views the batched step reads and writes, made once (module docstring)."""
+        envs, n = self.envs, self.num_envs
+        model = envs[0].model
+        if _same_models([env.model for env in envs]):
+            for env in envs:  # one model for all: cache-friendlier, and the same bits as each one's own copy
+                env.model = model
+        self._frame_skip = envs[0].frame_skip
+        self._post_step = envs[0].post_step
+        self._physics_items = [(env.model, env.data, env._ctrl) for env in envs]
+        # What batch_transition reads, gathered by one np.concatenate per step (no Python per sub-env): qpos,
+        # qvel and the family's readouts, row i from sub-env i.
+        readouts = [type(env).batch_readouts(env) for env in envs]
+        self._qpos_views = [env._qpos for env in envs]
+        self._state_views = [view.reshape(-1) for env, extra in zip(envs, readouts)
+                             for view in (env._qpos, env._qvel, *extra)]
+        self._views_per_env = len(self._state_views) // n
+        nq, nv = model.nq, model.nv
+        width = sum(view.size for view in self._state_views) // n
+        self._qpos0 = np.empty((n, nq))
+        self._state = np.empty((n, width))
+        self._qpos, self._qvel, self._readouts = self._state[:, :nq], self._state[:, nq:nq + nv], self._state[:, nq + nv:]
+        # The divergence warnings' counters (BADQPOS, BADQVEL, BADQACC), as contiguous int32 runs (the counters
+        # interleaved with their lastinfo fields), which np.concatenate copies faster than strided views.
+        self._count_views = [_contiguous_counts(env._divergence_counts) for env in envs]
+        self._counts = np.empty((n, self._count_views[0].size), dtype=np.int32)
+        self._diverged = np.zeros(n, dtype=bool)
+        self._env_dicts = [vars(env) for env in envs]
+        # The base's _simulate is what the physics loop runs inline; a family (or a test) that replaces it
+        # has every sub-env stepped through its own _simulate, one at a time.
+        self._inline = type(envs[0])._simulate is MujocoEnv._simulate
 
     # Tasks.
     @property
@@ -187,6 +231,9 @@ class TaskVectorEnv(VectorEnv):
             raise ValueError(f"actions must be numeric with shape {self.action_space.shape}, got {actions!r}") from error
         if a.shape != self.action_space.shape:
             raise ValueError(f"actions have shape {a.shape}, expected {self.action_space.shape}")
+        # Fast path, two reductions: NaN propagates through min and max, and fails both comparisons.
+        if self._uniform_bounds is not None and a.min() >= self._uniform_bounds[0] and a.max() <= self._uniform_bounds[1]:
+            return a
         if not np.isfinite(a).all():
             bad = sorted(set(np.argwhere(~np.isfinite(a))[:, 0].tolist()))
             raise ValueError(f"actions of sub-envs {bad} contain NaN or infinity")
@@ -195,9 +242,26 @@ class TaskVectorEnv(VectorEnv):
             a = np.clip(a, low, high)
         return a
 
-    def _simulate_chunk(self, indices: range, actions: np.ndarray) -> None:
+    def _physics(self, items) -> None:
+        """Step sub-envs drawn from ``items`` (an iterator of ((model, data, ctrl), action) that every physics
+        thread draws from, so that a thread that is done early takes the next sub-env): what
+        ``MujocoEnv._simulate`` does, less the divergence check (for all sub-envs at once after the step).
+        The loop body is the physics limit's own: set ctrl, mj_step."""
+        step, post, nstep = mujoco.mj_step, self._post_step, self._frame_skip
+        if post is None:
+            for (model, data, ctrl), action in items:
+                ctrl[:] = action
+                step(model, data, nstep)
+        else:
+            for (model, data, ctrl), action in items:
+                ctrl[:] = action
+                step(model, data, nstep)
+                post(model, data)
+
+    def _simulate_chunk(self, k: int, actions: np.ndarray) -> None:
+        """Step chunk ``k`` through each sub-env's own ``_simulate`` (the fallback of the inline loop)."""
         envs, diverged = self.envs, self._diverged
-        for i in indices:
+        for i in self._chunks[k]:
             diverged[i] = envs[i]._simulate(actions[i])
 
     def step(self, actions):
@@ -232,28 +296,39 @@ class TaskVectorEnv(VectorEnv):
 
     def _step_batched(self, actions: np.ndarray):
         envs, qpos0, qpos, qvel = self.envs, self._qpos0, self._qpos, self._qvel
-        for i, env in enumerate(envs):
-            qpos0[i] = env._qpos
-        if self._pool is None:
-            self._simulate_chunk(self._chunks[0], actions)
+        np.concatenate(self._qpos_views, out=qpos0.reshape(-1))
+        inline = self._inline and not any(map(operator.contains, self._env_dicts, _SIMULATE))
+        if inline:
+            job, jobs = self._physics, [(zip(self._physics_items, actions),)] * len(self._chunks)
         else:
-            pending = [self._pool.submit(self._simulate_chunk, chunk, actions) for chunk in self._chunks[1:]]
-            self._simulate_chunk(self._chunks[0], actions)
-            for future in pending:
-                future.result()
-        for i, env in enumerate(envs):
-            qpos[i] = env._qpos
-            qvel[i] = env._qvel
+            job, jobs = self._simulate_chunk, [(k, actions) for k in range(len(self._chunks))]
+        for worker, args in zip(self._workers, jobs[1:]):
+            worker.start(job, *args)
+        try:
+            job(*jobs[0])
+        finally:
+            for worker in self._workers:
+                worker.wait()
+        if inline:
+            counts = self._counts
+            np.concatenate(self._count_views, out=counts.reshape(-1))
+            self._diverged[:] = False
+            if counts.any():  # MuJoCo reset these states itself: zero the counters so the next divergence shows
+                self._diverged[:] = counts[:, _COUNTERS].any(axis=1)
+                for i in np.flatnonzero(self._diverged):
+                    envs[i]._divergence_counts[:] = 0
+        np.concatenate(self._state_views, out=self._state.reshape(-1))
         # A state that turns NaN or infinite in a step's last integration shows in MuJoCo's own checks only at the
         # next mj_step: it is the same divergence, so reset that sub-env's state as MuJoCo would and say so.
-        unseen = ~(np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1) | self._diverged)
-        for i in np.flatnonzero(unseen):
+        finite = np.isfinite(self._state)
+        unseen = [] if finite.all() else np.flatnonzero(~(finite.all(axis=1) | self._diverged))
+        for i in unseen:
             envs[i]._reset_physics()
             envs[i].set_state(envs[i].init_qpos, envs[i].init_qvel)
-            qpos[i], qvel[i] = envs[i]._qpos, envs[i]._qvel
+            self._state[i] = np.concatenate(self._state_views[i * self._views_per_env:(i + 1) * self._views_per_env])
             self._diverged[i] = True
         obs, rewards, terminated, infos = type(envs[0]).batch_transition(
-            envs, self._batch_tasks, qpos0, qpos, qvel, actions)
+            envs, self._batch_tasks, qpos0, qpos, qvel, actions, self._readouts)
         truncated = np.zeros(self.num_envs, dtype=bool)
         if self._diverged.any():
             for key in [k for k in infos if k.startswith("_")]:
@@ -286,11 +361,73 @@ class TaskVectorEnv(VectorEnv):
         return tuple(env.render() for env in self.envs)
 
     def close_extras(self, **kwargs):
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        for worker in self._workers:
+            worker.stop()
+        self._workers = []
         for env in self.envs:
             env.close()
+
+
+_SIMULATE = itertools.repeat("_simulate")
+_COUNTERS = slice(0, None, 2)  # the counters in a _contiguous_counts run: every other int32
+
+
+def _contiguous_counts(counts: np.ndarray) -> np.ndarray:
+    """The int32 run from the first of ``counts`` (a strided view of MjData's warning counters, one every
+    mjWarningStat, i.e. every 8 bytes) to its last, which holds each counter at an even index."""
+    assert counts.dtype == np.int32 and counts.strides == (8,)
+    return np.lib.stride_tricks.as_strided(counts, shape=(2 * counts.size - 1,), strides=(4,))
+
+
+def _same_models(models: Sequence[mujoco.MjModel]) -> bool:
+    """Whether the models are bit for bit the same (their saved binary forms are equal)."""
+    def saved(model):
+        buffer = np.empty(mujoco.mj_sizeModel(model), dtype=np.uint8)
+        mujoco.mj_saveModel(model, None, buffer)
+        return buffer
+    first = saved(models[0])
+    return all(model is models[0] or np.array_equal(saved(model), first) for model in models[1:])
+
+
+class _Worker:
+    """A persistent thread that runs one job at a time, handed over by a pair of locks (lighter than a
+    ThreadPoolExecutor future per step). An exception in the job is raised again by :meth:`wait`."""
+
+    def __init__(self):
+        self._go, self._done = threading.Lock(), threading.Lock()
+        self._go.acquire()
+        self._done.acquire()
+        self._job = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mtbench-physics", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            self._go.acquire()
+            if self._job is None:
+                return
+            function, args = self._job
+            try:
+                function(*args)
+            except BaseException as error:  # noqa: BLE001 - handed to the caller's thread
+                self._error = error
+            self._done.release()
+
+    def start(self, function, *args) -> None:
+        self._job = (function, args)
+        self._go.release()
+
+    def wait(self) -> None:
+        self._done.acquire()
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def stop(self) -> None:
+        self._job = None
+        self._go.release()
+        self._thread.join()
 
 
 def _family(entry_point: str):

@@ -196,7 +196,8 @@ class AntEnv(MujocoEnv):
         self._reward = None
         camera = follow_camera(TORSO, distance=9.0, elevation=-80.0) if camera is None else camera
         super().__init__("ant.xml", FRAME_SKIP, task_distribution=dist, reward_mode=reward_mode,
-                         render_mode=render_mode, width=width, height=height, camera=camera)
+                         render_mode=render_mode, width=width, height=height, camera=camera,
+                         post_step=mujoco.mj_rnePostConstraint)  # cfrc_ext stays zero without it
         assert self.model.nbody == _NUM_BODIES
         self._cfrc = self.data.cfrc_ext
         # The clipped contact forces, refilled in place every step; `_contact_flat` is a view of it.
@@ -260,11 +261,6 @@ class AntEnv(MujocoEnv):
         mujoco.mj_rnePostConstraint(self.model, self.data)
         return self._observe()
 
-    def _simulate(self, action: np.ndarray) -> bool:
-        diverged = super()._simulate(action)
-        mujoco.mj_rnePostConstraint(self.model, self.data)
-        return diverged
-
     def _transition(self, action: np.ndarray):
         x0, y0 = self._qpos_xy.tolist()
         if self._simulate(action):
@@ -292,8 +288,12 @@ class AntEnv(MujocoEnv):
                 "ctrl_weight": terms[:, 0], "survive": terms[:, 1], "terminates": terms[:, 2].astype(bool)}
 
     @classmethod
-    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
-        contact = np.clip(np.stack([env._cfrc for env in envs]).reshape(len(envs), -1), -1.0, 1.0)  # (n, 84)
+    def batch_readouts(cls, env: AntEnv) -> list[np.ndarray]:
+        return [env._cfrc]
+
+    @classmethod
+    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions, readouts):
+        contact = _clip(readouts, -1.0, 1.0)  # readouts: cfrc_ext, (n, 84)
         reward, info = tasks["planar"].reward(qpos0[:, :2], qpos[:, :2])
         ctrl = tasks["ctrl_weight"] * batch_sum_of_squares(actions)
         # A batched matmul of each row with itself: the same bits as one env's `contact.dot(contact)`.

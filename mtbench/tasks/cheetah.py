@@ -171,12 +171,15 @@ class HalfCheetahEnv(MujocoEnv):
                 "ctrl_weight": np.array([env.ctrl_cost_weight for env in envs]), "dt": envs[0].dt}
 
     @classmethod
-    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
+    def batch_readouts(cls, env: HalfCheetahEnv) -> list[np.ndarray]:
+        return [env._torso]
+
+    @classmethod
+    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions, readouts):
         velocity = (qpos[:, 0] - qpos0[:, 0]) / tasks["dt"]
         progress = np.where(tasks["is_vel"], -np.abs(velocity - tasks["target"]), tasks["sign"] * velocity)
         ctrl = tasks["ctrl_weight"] * batch_sum_of_squares(actions)
         everyone = np.ones(len(envs), bool)
         info = {"reward_progress": progress, "_reward_progress": everyone, "reward_ctrl": -ctrl, "_reward_ctrl": everyone}
-        torso = np.stack([env._torso for env in envs])
-        obs = np.concatenate((qpos[:, 1:], qvel, torso), axis=1)
+        obs = np.concatenate((qpos[:, 1:], qvel, readouts), axis=1)  # readouts: the torso's xpos
         return obs, progress - ctrl, np.zeros(len(envs), bool), info

@@ -377,7 +377,7 @@ class PusherEnv(MujocoEnv):
                 "dt": envs[0].dt}
 
     @classmethod
-    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
+    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions, readouts):
         n = len(envs)
         rows = np.arange(n)
         t, r = 3 + 2 * tasks["target"], 3 + 2 * tasks["reference"]

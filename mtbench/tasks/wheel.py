@@ -236,7 +236,7 @@ class WheelEnv(MujocoEnv):
                 "ctrl_weight": np.array([env.ctrl_cost_weight for env in envs])}
 
     @classmethod
-    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions):
+    def batch_transition(cls, envs, tasks: dict, qpos0, qpos, qvel, actions, readouts):
         reward, info = tasks["planar"].reward(qpos0[:, :2], qpos[:, :2])
         ctrl = tasks["ctrl_weight"] * (actions[:, 0] * actions[:, 0] + actions[:, 1] * actions[:, 1])
         info["reward_ctrl"], info["_reward_ctrl"] = -ctrl, np.ones(len(envs), bool)
