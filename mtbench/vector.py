@@ -16,20 +16,41 @@ the spec's ``vector_entry_point``), not a SyncVectorEnv of Python objects:
 - sub-env i is seeded with ``seed + i``, as gymnasium's vector envs do, and every result is
   identical to N single envs stepped with the same seeds and actions (a test checks this).
 
-How a MuJoCo step runs: each sub-env owns its model and MjData. The physics of the N sub-envs is
-split into ``num_threads`` contiguous chunks; the main thread steps one chunk while a persistent
-worker thread steps the other (MuJoCo releases the GIL inside ``mj_step``, so the two run on both
-cores). The family's own ``_simulate`` is what each thread calls, so the Ant's contact forces
-and the divergence check are exactly those of a single env; a sub-env whose qpos or qvel is NaN
-or infinite after the step, which MuJoCo's checks would only see at the next step, counts as
-diverged too (``infos["physics_diverged"]``, its state reset), so no NaN reaches a learner. qpos and qvel are then gathered into
-(N, nq) and (N, nv) arrays and the family's ``batch_transition`` computes observations, rewards,
-terminations and reward terms for all N at once with numpy. Families without a batched transition
-are stepped one sub-env at a time: Point (microseconds a step), and dm-control and Meta-World,
-whose rewards are their packages' own Python.
+How a MuJoCo step runs: the sub-envs' models are compiled from the same file with the same
+options, so when they are bit for bit the same (checked once, at construction) every sub-env is
+given the first one's model (the same physics, and one model in the cache instead of N). The
+physics is the physics limit's own loop, ``ctrl[:] = action; mj_step(model, data, nstep=frame_skip)``
+(then the family's ``post_step``, the Ant's ``mj_rnePostConstraint``), run on ``num_threads``
+threads at once: the main thread and persistent worker threads draw the next sub-env from one
+shared iterator, so a thread that finishes early (an Ant whose contacts are cheap) takes more
+(MuJoCo releases the GIL inside ``mj_step``, so they run on every core). Nothing else runs per
+sub-env: the divergence counters, qpos, qvel and the family's readouts (``batch_readouts``: the
+HalfCheetah's torso position, the Ant's contact forces) are gathered for all sub-envs by one
+``np.concatenate`` each, and the family's ``batch_transition`` computes observations, rewards,
+terminations and reward terms for all N at once with numpy. A sub-env whose MuJoCo divergence
+counters rose is diverged exactly as a single env's ``_simulate`` says; one whose qpos or qvel is
+NaN or infinite after the step, which MuJoCo's checks would only see at the next step, counts as
+diverged too (``infos["physics_diverged"]``, its state reset), so no NaN reaches a learner.
 
-Threads: the default is one thread per core, at most 2, and 1 (no worker) for fewer than 4
-sub-envs, where a hand-off costs more than it saves. A learner that steps envs while torch trains
+Per-sub-env stepping, through each sub-env's own ``_simulate`` and ``_transition``: Point (pure
+numpy, microseconds a step) and dm-control and Meta-World, whose rewards are their packages' own
+Python, always; and a batched family in any step where a sub-env's ``_simulate`` has been replaced
+on the instance (how tests inject faults), with the physics still on the threads.
+
+Why not ``mujoco.rollout``: one C call would step every sub-env on a thread pool, but it cannot be
+exact here. Its state is ``mjSTATE_FULLPHYSICS``, which leaves out ``qacc_warmstart``; it takes an
+initial warmstart but returns none, so the second env step of a rollout-stepped sub-env starts
+its constraint solver from another point than ``mj_step`` would. Measured with mujoco 3.3.0
+(2026-12-16): given the true warmstart, one env step of rollout is bit-identical to ``mj_step`` for
+Wheel, HalfCheetah, Ant and Pusher; carried from step to step with the best warmstart its outputs
+allow (the last substep's velocity difference over the timestep), Wheel states differ from the
+first step on (by 1e-13 over 200 steps), HalfCheetah and Ant from the second (by 10 and 1.9 after
+200 steps: contact chaos), and Pusher happened to match. It also stops a rollout at any MuJoCo
+warning, where ``mj_step`` resets and goes on.
+
+Threads: by default one per core this process may use (``os.sched_getaffinity``), with at
+least two sub-envs each (so 1, no worker, for fewer than 4 sub-envs, where a hand-off costs more
+than it saves); ``num_threads`` sets it. A learner that steps envs while torch trains
 should keep torch and OpenMP at one thread during collection (``torch.set_num_threads(1)``,
 ``OMP_WAIT_POLICY=PASSIVE``), or spin-waiting OpenMP threads starve the stepping threads.
 """
@@ -81,7 +102,7 @@ class TaskVectorEnv(VectorEnv):
         env_class: the family's env class, or its ``"module:Class"`` entry point.
         num_envs: the number of sub-envs.
         max_episode_steps: episodes are truncated after this many steps (the id's, from make_vec).
-        num_threads: physics threads (default: :func:`default_num_threads`).
+        num_threads: physics threads (default: :func:`default_num_threads`, one per core this process may use).
         **env_kwargs: the family options, as for ``gym.make`` (each sub-env gets the same).
     """
 

@@ -181,3 +181,80 @@ def test_threads_and_sizes():
     vec.close()
     with pytest.raises(ValueError, match="num_envs must be a positive int"):
         TaskVectorEnv("mtbench.tasks.wheel:WheelEnv", 0)
+
+
+BATCHED_IDS = ["mtbench/WheelDirGoal-v0", "mtbench/HalfCheetahVel-v0", "mtbench/AntDirGoal-v0", "mtbench/PusherBlocks-v0"]
+
+
+@pytest.mark.parametrize("env_id", BATCHED_IDS)
+def test_batched_step_on_three_threads_matches_single_envs_across_task_switches_and_masked_resets(env_id):
+    """The inline physics loop (threads drawing sub-envs from one iterator, one shared model) against single envs
+    given the same task switch at step 4 (no reset) and a masked reset of sub-envs 1 and 5 at step 9."""
+    n, steps = 7, 14
+    vec = gym.make_vec(env_id, num_envs=n, num_threads=3)
+    assert vec._inline and len({id(env.model) for env in vec.envs}) == 1
+    singles = [gym.make(env_id) for _ in range(n)]
+    dist = vec.task_distribution
+    first, second = list(dist.train_tasks[:n]), list(dist.test_tasks[:n] * n)[:n]
+    actions = np.random.default_rng(3).uniform(-1, 1, (steps, *vec.action_space.shape))
+    obs, _ = vec.reset(seed=5, options={"tasks": first})
+    np.testing.assert_array_equal(obs, [env.reset(seed=5 + i, options={"task": t})[0]
+                                        for i, (env, t) in enumerate(zip(singles, first))])
+    for t, row in enumerate(actions):
+        if t == 4:
+            vec.set_tasks(second)
+            for env, task in zip(singles, second):
+                env.unwrapped.set_task(task)
+        if t == 9:
+            mask = np.isin(np.arange(n), [1, 5])
+            obs, _ = vec.reset(seed=100, options={"reset_mask": mask})
+            for i in np.flatnonzero(mask):
+                np.testing.assert_array_equal(obs[i], singles[i].reset(seed=100 + int(i))[0])
+        obs, rewards, terminated, truncated, infos = vec.step(row)
+        for i, env in enumerate(singles):
+            o, r, term, trunc, info = env.step(row[i])
+            np.testing.assert_array_equal(obs[i], o)
+            assert (rewards[i], terminated[i], truncated[i]) == (r, term, trunc)
+            for key, value in info.items():
+                if key.startswith("reward_"):
+                    assert infos[key][i] == value, (key, i)
+            if term or trunc:
+                env.reset()
+    vec.close()
+    for env in singles:
+        env.close()
+
+
+def test_a_replaced_simulate_is_stepped_through_and_an_error_in_a_physics_thread_reaches_the_caller():
+    """A sub-env whose _simulate is replaced (as tests inject faults) makes that step go through every sub-env's own
+    _simulate; an exception in the worker thread is raised by step, and the next step works."""
+    vec = gym.make_vec("mtbench/WheelDir-v0", num_envs=4, num_threads=2)
+    vec.reset(seed=0)
+    sub_env, calls = vec.envs[3], []
+    simulate = sub_env._simulate
+
+    def replaced(action):
+        calls.append(action.copy())
+        if len(calls) == 2:
+            raise RuntimeError("injected")
+        return simulate(action)
+
+    sub_env._simulate = replaced
+    vec.step(np.full((4, 2), 0.5))
+    assert len(calls) == 1 and np.array_equal(calls[0], [0.5, 0.5])
+    with pytest.raises(RuntimeError, match="injected"):
+        vec.step(np.zeros((4, 2)))
+    del sub_env._simulate
+    obs, *_ = vec.step(np.zeros((4, 2)))
+    assert len(calls) == 2 and np.isfinite(obs).all()
+    vec.close()
+
+
+def test_default_threads_follow_the_cores_this_process_may_use(monkeypatch):
+    from mtbench import vector
+    monkeypatch.setattr(vector.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3, 4, 5}, raising=False)
+    assert [vector.default_num_threads(n) for n in (1, 3, 4, 8, 16, 64)] == [1, 1, 2, 4, 6, 6]
+    vec = TaskVectorEnv("mtbench.tasks.cheetah:HalfCheetahEnv", 16)
+    assert len(vec._chunks) == 6 and len(vec._workers) == 5
+    vec.close()
+    assert not vec._workers
