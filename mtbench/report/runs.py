@@ -396,13 +396,20 @@ NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent", "devic
                "keep_episodes_every"}
 
 
+# Config fields added after runs had been made, and the value those runs ran with (what the agents did before
+# the field existed): a run that lacks one is compared as if it had that value, so a run that sets it to
+# anything else is another agent even when every run that has the field agrees on it.
+RAN_WITH = {"prior_actions": "policy", "prior_action_hold": 1, "task_supervision_weight": 0.0}
+
+
 def _name_variants(runs: list[RunData]) -> None:
     """Runs of one algorithm and setting whose configs differ are different agents: name them by the
     fields that differ (seeds of one agent share every field).
 
     A field that some runs lack (added to the agent's config after they were made) tells agents
     apart only if the runs that have it disagree on its value: a run made before ``num_eval_tasks``
-    existed is a seed of the same agent as one made after it with the default. The same holds for
+    existed is a seed of the same agent as one made after it with the default. Where the value the
+    older runs ran with is known (``RAN_WITH``), they are compared as having it. The same holds for
     the tasks (``RunData.tasks``): runs that scored other test tasks, or trained on other tasks, or
     one a diagnostic and one not, are different agents: those off the usual tasks are named
     ``evaluated=test 1``, ``trained=test 1``, ``(diagnostic)``.
@@ -417,14 +424,15 @@ def _name_variants(runs: list[RunData]) -> None:
         for preset in sorted(presets):
             same = [r for r in group if r.preset == preset]
             fields = sorted({k for r in same for k in r.config} - NOT_VARIANT)
-            varying = [k for k in fields if len({repr(r.config[k]) for r in same if k in r.config}) > 1]
+            configs = {id(r): {**{k: v for k, v in RAN_WITH.items() if k in fields}, **r.config} for r in same}
+            varying = [k for k in fields if len({repr(configs[id(r)][k]) for r in same if k in configs[id(r)]}) > 1]
             # Runs on other tasks (a one-task diagnostic beside real seeds) are other agents too.
             task_keys = sorted({k for r in same for k in r.tasks})
             varying_tasks = [k for k in task_keys if len({r.tasks[k] for r in same if k in r.tasks}) > 1
                              or (k == "diagnostic" and any(k not in r.tasks for r in same))]
             for run in same:
                 named = [f"[{preset}]"] if len(presets) > 1 else []
-                named += [f"{k}={run.config.get(k)}" for k in varying]
+                named += [f"{k}={configs[id(run)].get(k)}" for k in varying]
                 for k in varying_tasks:
                     if k == "diagnostic" and k in run.tasks:
                         named.append("(diagnostic)")

@@ -235,3 +235,14 @@ def test_reward_modes_of_one_agent_are_compared_on_normalised_scores(tmp_path):
                         r"P\(balanced > original\) = ([0-9.]+)", line.split(";")[0])
     assert overall and float(overall.group(1)) > 0.35 > float(overall.group(2)) and float(overall.group(3)) > 0.9
     assert re.search(r"; dir: balanced 0\.(59|60)\d", line) and re.search(r"; goal: balanced 0\.(19|20)\d", line)
+
+
+def test_a_field_added_later_and_set_tells_its_runs_from_older_runs_that_lack_it(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "old", seed=0)  # made before prior_actions existed: it ran PEARL's own exploration
+    write_run(root, "explore", seed=1, config={"prior_actions": "uniform", "prior_action_hold": 25})
+    write_run(root, "default", seed=2, config={"prior_actions": "policy", "prior_action_hold": 1})
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels == {"old": "pearl prior_action_hold=1 prior_actions=policy",
+                      "default": "pearl prior_action_hold=1 prior_actions=policy",
+                      "explore": "pearl prior_action_hold=25 prior_actions=uniform"}
