@@ -124,8 +124,9 @@ def _write_error(path: Path, error: BaseException) -> RunError | None:
 def _ctrl_c_deferred():
     """Hold a Ctrl-C (SIGINT) that arrives in the body until it ends, then raise it as KeyboardInterrupt: a
     KeyboardInterrupt inside torch.save comes out of its C++ writer as a RuntimeError, not as an interrupt.
-    Outside the main thread, where Python cannot set signal handlers, the body runs as it is."""
-    if threading.current_thread() is not threading.main_thread():
+    Outside the main thread, where Python cannot set signal handlers, and where Ctrl-C is ignored (a job a
+    non-interactive shell started in the background), the body runs as it is."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         yield
         return
     caught = []

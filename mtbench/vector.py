@@ -61,6 +61,7 @@ import itertools
 import operator
 import os
 import threading
+import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -138,6 +139,9 @@ class TaskVectorEnv(VectorEnv):
         bounds = np.linspace(0, self.num_envs, min(threads, self.num_envs) + 1).astype(int)
         self._chunks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
         self._workers = [_Worker() for _ in self._chunks[1:]] if self._batched else []
+        # The workers hold no reference to the env between steps, so a vector env dropped without close()
+        # is collected, and this stops its threads then (or at interpreter exit).
+        self._stop_workers = weakref.finalize(self, _stop_all, self._workers)
         if self._batched:
             self._init_physics()
         self._refresh_tasks()
@@ -382,8 +386,7 @@ class TaskVectorEnv(VectorEnv):
         return tuple(env.render() for env in self.envs)
 
     def close_extras(self, **kwargs):
-        for worker in self._workers:
-            worker.stop()
+        self._stop_workers()
         self._workers = []
         for env in self.envs:
             env.close()
@@ -429,10 +432,12 @@ class _Worker:
             if self._job is None:
                 return
             function, args = self._job
+            self._job = _IDLE
             try:
                 function(*args)
             except BaseException as error:  # noqa: BLE001 - handed to the caller's thread
                 self._error = error
+            function = args = None  # nothing of the job (its env) is kept while the thread waits
             self._done.release()
 
     def start(self, function, *args) -> None:
@@ -449,6 +454,14 @@ class _Worker:
         self._job = None
         self._go.release()
         self._thread.join()
+
+
+_IDLE = (None, None)  # a worker's job between steps (None is the order to stop)
+
+
+def _stop_all(workers: list[_Worker]) -> None:
+    for worker in workers:
+        worker.stop()
 
 
 def _family(entry_point: str):

@@ -440,16 +440,21 @@ def test_ctrl_c_says_how_to_resume_and_the_resumed_run_is_whole(tmp_path):
 
 def test_ctrl_c_while_a_file_is_written_waits_for_the_whole_file(tmp_path):
     path = tmp_path / "checkpoints" / "last.pt"
+    # A test run started in the background by a non-interactive shell inherits Ctrl-C ignored: restore it here.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def write(f):
         f.write(b"first half, ")
         os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C would, in the middle of torch.save
         f.write(b"second half")
 
-    with pytest.raises(KeyboardInterrupt):
-        runner._atomic_write_bytes(path, write)
-    assert path.read_bytes() == b"first half, second half"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            runner._atomic_write_bytes(path, write)
+        assert path.read_bytes() == b"first half, second half"
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # ----------------------------------------------------------------------------------------- faults
