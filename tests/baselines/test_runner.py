@@ -419,7 +419,9 @@ def test_ctrl_c_says_how_to_resume_and_the_resumed_run_is_whole(tmp_path):
     out = tmp_path / "interrupted"
     proc = subprocess.Popen([sys.executable, "-m", "mtbench.cli", "train", "pearl", "--env", ENV, "--preset", "smoke",
                              "--seed", "0", "--out", str(out), "--set", "num_iterations=6"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            # a suite started in the background inherits Ctrl-C ignored; the child must not
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
         progress = out / "progress.csv"
