@@ -32,7 +32,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import fcntl
 import importlib.metadata
 import io
 import json
@@ -53,6 +52,7 @@ import torch
 import mtbench
 from baselines import devices
 from mtbench import episodes
+from mtbench.locks import pid_lock
 from mtbench.rollout import episode_return, random_policy, recorded_episode
 from mtbench.task import describe_tasks
 
@@ -419,23 +419,11 @@ def train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, out: str |
                       stat_names=stat_names, progress_bar=progress_bar, used=used)
 
 
-@contextlib.contextmanager
 def locked(run_dir: Path):
-    """Hold the run folder's lock (``train.lock``, an flock the OS drops when the process ends, however it
-    ends) for the body; a RunError if another process holds it, before anything is read or written."""
-    with open(run_dir / LOCK, "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "unknown"
-            raise RunError(f"{run_dir} is in use by another mtbench train (pid {holder}); wait for it to end, "
-                           "or pass another --out") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"{os.getpid()}\n")
-        f.flush()
-        yield
+    """Hold the run folder's lock (``train.lock``, :func:`mtbench.locks.pid_lock`) for the body; a RunError if
+    another process holds it, before anything is read or written."""
+    return pid_lock(run_dir / LOCK, lambda holder: RunError(
+        f"{run_dir} is in use by another mtbench train (pid {holder}); wait for it to end, or pass another --out"))
 
 
 def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: Path, resume: bool,

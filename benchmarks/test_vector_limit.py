@@ -83,6 +83,15 @@ def _raw(model: mujoco.MjModel, frame_skip: int, num_envs: int, actions: np.ndar
     return run
 
 
+def _stepper(env, actions: np.ndarray):
+    """``run(n)``: reset ``env`` with seed 0, then n steps of ``actions`` (cycled)."""
+    def run(n: int) -> None:
+        env.reset(seed=0)
+        for t in range(n):
+            env.step(actions[t % len(actions)])
+    return run
+
+
 @pytest.mark.parametrize("num_envs", SIZES)
 @pytest.mark.parametrize("env_id", sorted(TARGETS))
 def test_vector_env_vs_two_core_physics_limit(benchmark, env_id, num_envs):
@@ -92,13 +101,7 @@ def test_vector_env_vs_two_core_physics_limit(benchmark, env_id, num_envs):
     resets = _recorded(env_id, num_envs, actions)
     raw = _raw(vec.envs[0].model, vec.envs[0].frame_skip, num_envs, actions, resets)
 
-    def stepper(env):
-        def run(n):
-            env.reset(seed=0)
-            for t in range(n):
-                env.step(actions[t % STEPS])
-        return run
-    step_vec = stepper(vec)
+    step_vec = _stepper(vec, actions)
 
     def raw_two_threads(n):
         half = num_envs // 2
@@ -109,7 +112,7 @@ def test_vector_env_vs_two_core_physics_limit(benchmark, env_id, num_envs):
 
     vec_rate, raw_rate = interleaved_rates(step_vec, raw, STEPS, rounds=5)
     two_rate, raw_again = interleaved_rates(raw_two_threads, raw, STEPS, rounds=3)
-    one_rate, raw_one = interleaved_rates(stepper(one), raw, STEPS, rounds=3)
+    one_rate, raw_one = interleaved_rates(_stepper(one, actions), raw, STEPS, rounds=3)
     ratio = vec_rate / (2 * raw_rate)
     target = TARGETS[env_id][SIZES.index(num_envs)]
     benchmark.extra_info.update(vector_steps_per_s=round(vec_rate * num_envs), raw_steps_per_s=round(raw_rate * num_envs),
@@ -135,18 +138,11 @@ def test_vector_env_vs_gymnasium_sync_vector_env(benchmark, gym_id, num_envs):
                                       autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     actions = np.random.default_rng(0).uniform(-1, 1, (STEPS, *ours.action_space.shape))
 
-    def stepper(vec):
-        def run(n):
-            vec.reset(seed=0)
-            for t in range(n):
-                vec.step(actions[t % STEPS])
-        return run
-
-    ours_rate, theirs_rate = interleaved_rates(stepper(ours), stepper(theirs), STEPS // 2, rounds=5)
+    ours_rate, theirs_rate = interleaved_rates(_stepper(ours, actions), _stepper(theirs, actions), STEPS // 2, rounds=5)
     ratio = ours_rate / theirs_rate
     benchmark.extra_info.update(mtbench_steps_per_s=round(ours_rate * num_envs),
                                 gymnasium_steps_per_s=round(theirs_rate * num_envs), ratio=round(ratio, 3))
-    benchmark.pedantic(stepper(ours), args=(STEPS // 5,), rounds=1, iterations=1)
+    benchmark.pedantic(_stepper(ours, actions), args=(STEPS // 5,), rounds=1, iterations=1)
     ours.close()
     theirs.close()
     ROWS.append(f"| `{GYMNASIUM[gym_id]}` / SyncVectorEnv `{gym_id}` | {num_envs} | {ours_rate * num_envs:.0f} | "

@@ -44,9 +44,7 @@ another process holds a core and the threads spin). The Ray engine (``--engine r
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import fcntl
 import itertools
 import json
 import os
@@ -58,6 +56,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from mtbench.locks import pid_lock
 from mtbench.registry import env_info
 
 SPEC_KEYS = {"algos", "envs", "presets", "seeds", "threads", "set", "grid"}
@@ -255,23 +254,12 @@ def sweep(spec_path: str | Path, out: str | Path, *, engine: str = "local", work
 LOCK = "sweep.lock"  # held while a sweep process runs the folder's runs (see _locked)
 
 
-@contextlib.contextmanager
 def _locked(out: Path):
-    """Hold the sweep folder's lock for the body; a SweepError if another sweep process holds it."""
-    with open(out / LOCK, "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "unknown"
-            raise SweepError(f"{out} is in use by another mtbench sweep (pid {holder}); it runs every run of its spec: "
-                             "wait for it to end (running the sweep again then finishes whatever is left), "
-                             "or pass another -o") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"{os.getpid()}\n")
-        f.flush()
-        yield
+    """Hold the sweep folder's lock for the body (:func:`mtbench.locks.pid_lock`); a SweepError if another sweep
+    process holds it."""
+    return pid_lock(out / LOCK, lambda holder: SweepError(
+        f"{out} is in use by another mtbench sweep (pid {holder}); it runs every run of its spec: wait for it to "
+        "end (running the sweep again then finishes whatever is left), or pass another -o"))
 
 
 def _sweep(runs: list[RunSpec], spec_path: Path, out: Path, *, engine: str, workers: int | None, retry_failed: bool,

@@ -183,9 +183,8 @@ def test_a_second_sweep_on_a_folder_in_use_refuses_and_every_run_is_trained_once
     path, out = spec(iterations=2, text=ONE_SEED.format(seeds="[0, 1]")), tmp_path / "sw"
     first = subprocess.Popen([sys.executable, "-m", "mtbench.cli", "sweep", str(path), "-o", str(out), "--workers", "1"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 300
-    while not (out / "pearl-PointGoal-smoke-s0" / "progress.csv").exists():
-        assert first.poll() is None and time.monotonic() < deadline, "the first sweep ended before its first run"
+    while not (out / "pearl-PointGoal-smoke-s0" / "progress.csv").exists():  # the sweep ends on its own
+        assert first.poll() is None, "the first sweep ended before its first run"
         time.sleep(0.02)
     second = subprocess.run([sys.executable, "-m", "mtbench.cli", "sweep", str(path), "-o", str(out)],
                             capture_output=True, text=True, timeout=300)

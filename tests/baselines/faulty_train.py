@@ -43,20 +43,11 @@ def _fill(filler: Path) -> None:
                 return
 
 
-class _Stopping:
-    """A file that stops (see the module docstring) once ``at`` bytes have been written to it."""
+class FileProxy:
+    """An open file with its ``write`` to be replaced: everything else, the context manager included, is the file's."""
 
-    def __init__(self, f, at: int, stop):
-        self._f, self._at, self._stop, self._written = f, at, stop, 0
-
-    def write(self, data):
-        n = self._f.write(data)
-        self._written += len(data)
-        if self._written >= self._at:
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            self._stop()
-        return n
+    def __init__(self, f):
+        self._f = f
 
     def __getattr__(self, name):
         return getattr(self._f, name)
@@ -66,6 +57,23 @@ class _Stopping:
 
     def __exit__(self, *exc):
         return self._f.__exit__(*exc)
+
+
+class _Stopping(FileProxy):
+    """A file that stops (see the module docstring) once ``at`` bytes have been written to it."""
+
+    def __init__(self, f, at: int, stop):
+        super().__init__(f)
+        self._at, self._stop, self._written = at, stop, 0
+
+    def write(self, data):
+        n = self._f.write(data)
+        self._written += len(data)
+        if self._written >= self._at:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._stop()
+        return n
 
 
 def run(argv: list[str]) -> int:

@@ -25,6 +25,7 @@ from baselines import known_task_sac, modular_pearl, pearl, runner
 from baselines.pearl import PEARL
 from mtbench import episodes
 from mtbench.cli import main
+from tests.baselines.faulty_train import FileProxy
 
 PLUGINS = {"pearl": pearl.plugin, "modular-pearl": modular_pearl.plugin, "known-task-sac": known_task_sac.plugin}
 
@@ -477,12 +478,10 @@ def same_run(run_dir, reference):
     assert kept(run_dir) == kept(reference)
 
 
-def wait_for(path, proc, timeout=300):
-    """Poll until ``path`` exists, failing if ``proc`` ends first or the generous timeout passes."""
-    deadline = time.monotonic() + timeout
+def wait_for(path, proc):
+    """Poll until ``path`` exists, failing if ``proc`` ends first (a smoke run, held or not, always ends)."""
     while not path.exists():
         assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before its fault came"
-        assert time.monotonic() < deadline, f"no {path.name} within {timeout} s"
         time.sleep(0.02)
 
 
@@ -592,24 +591,16 @@ def test_an_append_that_meets_a_full_disk_leaves_no_half_line(tmp_path, monkeypa
     and the run resumes to the uninterrupted one once writes work again."""
     opened = []
 
-    class HalfThenFull:
+    class HalfThenFull(FileProxy):
         def __init__(self, f):
-            self._f, self._failed = f, False
+            super().__init__(f)
+            self._failed = False
 
         def write(self, data):
             if self._failed:
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
             self._failed = True
             return self._f.write(data[:len(data) // 2])
-
-        def __getattr__(self, attr):
-            return getattr(self._f, attr)
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return self._f.__exit__(*exc)
 
     def full_disk_open(file, *args, **kwargs):
         f = open(file, *args, **kwargs)
