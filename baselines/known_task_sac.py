@@ -47,7 +47,7 @@ class KnownTaskSACConfig(PEARLConfig):
 ENCODER_FIELDS = ("latent_size", "encoder_size", "context_lr", "kl_lambda", "embedding_batch_size",
                   "embedding_mini_batch_size", "use_information_bottleneck", "use_next_obs_in_context",
                   "num_exp_traj_eval", "task_supervision_weight", "prior_actions",
-                  "prior_action_hold")
+                  "prior_action_hold", "encoder")
 
 
 def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | None = None) -> KnownTaskSACConfig:

@@ -69,8 +69,8 @@ import numpy as np
 import torch
 
 from baselines import devices, pearl
-from baselines.networks import ContextEncoder, GraphEncoder, GraphEnsemble, tanh_gaussian
-from baselines.pearl import PEARL, PEARLConfig, adam, encoder_input, encoder_input_size
+from baselines.networks import GraphEncoder, GraphEnsemble, tanh_gaussian
+from baselines.pearl import PEARL, PEARLConfig, adam, context_encoder, encoder_input, encoder_input_size
 from baselines.runner import AgentPlugin
 
 
@@ -160,7 +160,7 @@ class ModularPEARLAgent(torch.nn.Module):
         latent = cfg.latent_size if cfg.latent else 0
         context_size = encoder_input_size(obs_dim, act_dim, cfg)
         encoder_hidden = (cfg.encoder_size,) * 3
-        self.encoder = ContextEncoder(context_size, encoder_hidden, latent, generator) if cfg.latent else None
+        self.encoder = context_encoder(context_size, encoder_hidden, latent, cfg, generator) if cfg.latent else None
         self.graph_encoder = GraphEncoder(context_size, encoder_hidden, cfg.num_edges, cfg.num_edge_types, generator)
         graph = dict(node_size=cfg.node_size or max(1, cfg.net_size // cfg.num_nodes), num_nodes=cfg.num_nodes,
                      num_edge_types=cfg.num_edge_types, num_layers=cfg.num_graph_layers, generator=generator)

@@ -130,6 +130,39 @@ class ContextEncoder(nn.Module):
         return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
 
 
+class PooledContextEncoder(nn.Module):
+    """q(z|c) as a deep set (Zaheer et al. 2017): an MLP over single transitions, the mean of its
+    features over the context, and an MLP from that mean to (mu, softplus var) of one Gaussian.
+
+    Not oyster's (``encoder='pooled'``; PEARL's own is :class:`ContextEncoder`). Where the product of
+    per-transition Gaussian factors can only add up independent, axis-aligned evidence, the pooled
+    features can hold a context's sufficient statistics (for a goal seen through distances, the sums
+    of outer products a least-squares fit reads), and the second MLP can combine them. The same
+    sizes as PEARL's encoder: ``hidden_sizes[:-1]`` then ``hidden_sizes[-1]`` features per transition,
+    one hidden layer of ``hidden_sizes[-1]`` after the mean."""
+
+    def __init__(self, input_size: int, hidden_sizes: tuple[int, ...], latent_size: int,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        width = hidden_sizes[-1]
+        self.net = Ensemble(1, input_size, hidden_sizes[:-1], width, generator)
+        # The per-transition net's last layer feeds a ReLU: initialise it as a hidden layer.
+        _rlkit_init(self.net.weights[-1][0].T, self.net.biases[-1][0, 0], False, generator)
+        self.head = Ensemble(1, width, (width,), 2 * latent_size, generator)
+        self.latent_size = latent_size
+
+    def posterior(self, context: torch.Tensor, information_bottleneck: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, input_size); without the
+        bottleneck var is 0."""
+        tasks, n, _ = context.shape
+        features = F.relu(self.net(context.reshape(tasks * n, -1))[0]).reshape(tasks, n, -1).mean(dim=1)
+        params = self.head(features)[0]
+        mu = params[:, :self.latent_size]
+        if information_bottleneck:
+            return mu, F.softplus(params[:, self.latent_size:]).clamp(min=1e-7)
+        return mu, torch.zeros_like(mu)
+
+
 # ----------------------------------------------------------------------- Modular PEARL's networks
 class GraphEnsemble(nn.Module):
     """``k`` graph-structure-conditioned networks in one pass (Modular PEARL's policy and value nets).

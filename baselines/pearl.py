@@ -58,7 +58,8 @@ import mtbench.episodes
 from baselines import devices, sampler
 from baselines.buffers import MultiTaskReplayBuffer
 from baselines.runner import AgentPlugin
-from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian
+from baselines.networks import (ContextEncoder, Ensemble, PooledContextEncoder, TanhGaussianPolicy,
+                                kl_to_unit_gaussian)
 
 
 # ----------------------------------------------------------------------------------------- config
@@ -139,6 +140,10 @@ class PEARLConfig:
     """Keep those episodes at the last evaluation and, if > 0, at every this many evaluations too. Not oyster's."""
     reward_mode: str = "original"
     """The env's reward mode ('original' or 'balanced')."""
+    num_train_tasks: int = 0
+    """Not oyster's: 0 trains on the id's own train split (PEARL's protocol); N > 0 passes ``num_train_tasks=N`` to
+    the env, a train split of N tasks whose first ones are the id's own (the test tasks do not change), to ask how
+    much an agent's task inference is limited by the number of train tasks. A diagnostic, not the benchmark."""
     precision: str = "fp32"
     """'fp32' (numerically PEARL) or 'bf16' (autocast network passes to bfloat16, on the CPU or CUDA)."""
     device: str = "auto"
@@ -164,6 +169,11 @@ class PEARLConfig:
     """Not oyster's: with ``prior_actions='uniform'``, steps each uniform action is held before the next is drawn
     (temporally coherent noise, in the spirit of MAESN's structured exploration). One-step noise moves a
     wheeled robot only back and forth along its heading; held actions draw arcs (baselines/README.md)."""
+    encoder: str = "product"
+    """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
+    product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
+    to one Gaussian (``PooledContextEncoder``), which can combine transitions (a goal seen through distances
+    needs their intersection, not their independent sum; baselines/README.md). Same widths either way."""
 
     def __post_init__(self):
         check_config(self)
@@ -171,6 +181,7 @@ class PEARLConfig:
 
 PRECISIONS = ("fp32", "bf16")
 PRIOR_ACTIONS = ("policy", "uniform")
+ENCODERS = ("product", "pooled")
 
 
 LEARNING_RATES = ("policy_lr", "qf_lr", "vf_lr", "context_lr")
@@ -196,7 +207,7 @@ def check_config(cfg: PEARLConfig) -> None:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
-    for name in ["num_initial_steps", "num_steps_prior", "num_steps_posterior", "num_extra_rl_steps_posterior",
+    for name in ["num_train_tasks", "num_initial_steps", "num_steps_prior", "num_steps_posterior", "num_extra_rl_steps_posterior",
                  "num_exp_traj_eval", "num_eval_tasks", "keep_episodes_per_type", "keep_episodes_every"]:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
@@ -205,6 +216,8 @@ def check_config(cfg: PEARLConfig) -> None:
         raise ValueError(f"precision {cfg.precision!r} is not one of {PRECISIONS}")
     if cfg.prior_actions not in PRIOR_ACTIONS:
         raise ValueError(f"prior_actions {cfg.prior_actions!r} is not one of {PRIOR_ACTIONS}")
+    if cfg.encoder not in ENCODERS:
+        raise ValueError(f"encoder {cfg.encoder!r} is not one of {ENCODERS}")
     devices.check_device(cfg.device)
     if cfg.reward_mode not in mtbench.REWARD_MODES:
         raise ValueError(f"reward_mode {cfg.reward_mode!r} is not one of {mtbench.REWARD_MODES}")
@@ -365,8 +378,8 @@ class PEARLAgent(torch.nn.Module):
         task features); then there is no encoder. None: PEARL's z of ``latent_size``, inferred."""
         super().__init__()
         hidden = (cfg.net_size,) * 3
-        self.encoder = None if code_size is not None else ContextEncoder(
-            encoder_input_size(obs_dim, act_dim, cfg), (cfg.encoder_size,) * 3, cfg.latent_size, generator)
+        self.encoder = None if code_size is not None else context_encoder(
+            encoder_input_size(obs_dim, act_dim, cfg), (cfg.encoder_size,) * 3, cfg.latent_size, cfg, generator)
         code = cfg.latent_size if code_size is None else code_size
         self.policy = TanhGaussianPolicy(obs_dim + code, hidden, act_dim, generator)
         self.qf = Ensemble(2, obs_dim + act_dim + code, hidden, 1, generator)
@@ -404,6 +417,18 @@ class PEARLAgent(torch.nn.Module):
 
     def target_v(self, obs, z, structures=None):
         return self.target_vf(torch.cat([obs, z], dim=1))[0]
+
+
+def env_options(cfg: PEARLConfig) -> dict:
+    """The family options the agent's envs are made with (``gym.make(env_id, **env_options(cfg))``)."""
+    return {"reward_mode": cfg.reward_mode, **({"num_train_tasks": cfg.num_train_tasks} if cfg.num_train_tasks else {})}
+
+
+def context_encoder(input_size: int, hidden_sizes: tuple[int, ...], latent_size: int, cfg,
+                    generator: torch.Generator) -> ContextEncoder | PooledContextEncoder:
+    """q(z|c) of the form ``cfg.encoder`` names."""
+    cls = PooledContextEncoder if cfg.encoder == "pooled" else ContextEncoder
+    return cls(input_size, hidden_sizes, latent_size, generator)
 
 
 def encoder_input_size(obs_dim: int, act_dim: int, cfg) -> int:
@@ -575,7 +600,7 @@ class PEARL:
         self.device = devices.resolve_config(cfg)  # first: a machine without the device fails before any work
         devices.set_fp32_matmul(self.device, cfg.allow_tf32)
         self.to_device = devices.HostToDevice(self.device)
-        env_kwargs = {"reward_mode": cfg.reward_mode}
+        env_kwargs = env_options(cfg)
         probe = gym.make(env_id, **env_kwargs)
         self.dist = probe.unwrapped.task_distribution
         self.obs_dim = probe.observation_space.shape[0]

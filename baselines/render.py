@@ -40,7 +40,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from baselines import devices, sampler
+from baselines import devices, pearl, sampler
 from mtbench import episodes, film
 from mtbench.task import Task
 
@@ -178,7 +178,7 @@ def render_run(plugin, run_dir: str | Path, out: str | Path | None = None, tasks
         cfg = algo.cfg
         chosen = chosen_tasks(algo, tasks)
         every = every or default_every(cfg)
-        env = gym.make(algo.env_id, reward_mode=cfg.reward_mode, render_mode="rgb_array",
+        env = gym.make(algo.env_id, **pearl.env_options(cfg), render_mode="rgb_array",
                        max_episode_steps=cfg.max_path_length, width=size, height=size)
         index = {"iteration": iteration, "every": every, "fps": fps_of(env, every), "size": size,
                  "format": film.video_format()}

@@ -27,7 +27,7 @@ solution of the context's own transitions, given their next positions (the first
 entries, as in the Point and Wheel families).
 
 Last, whether the contexts' goal is learnable at all by an encoder of the run's shape: a fresh
-product-of-Gaussians encoder and a linear read-out, trained *supervised* (squared error to the goal)
+encoder of the run's form (product of Gaussians, or pooled) and a linear read-out, trained *supervised* (squared error to the goal)
 on replay contexts of 80% of the 'goal' train tasks, scored on the other 20% against the constant
 guess. If least squares finds the goal and this does not, the goal is in the contexts only as a
 signal a network does not pick up from so few tasks (e.g. a reward gradient across a few cm).
@@ -48,7 +48,6 @@ import numpy as np
 import torch
 
 from baselines import runner, sampler
-from baselines.networks import ContextEncoder
 from baselines.pearl import encoder_input, sample_z
 from mtbench.cli import load_agent
 
@@ -190,7 +189,8 @@ def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int
 
     seed = int(rng.integers(2**31))
     width = algo.agent.encoder.net.weights[0].shape[1]
-    encoder = ContextEncoder(width, (cfg.encoder_size,) * 3, cfg.latent_size, torch.Generator().manual_seed(seed))
+    encoder = type(algo.agent.encoder)(width, (cfg.encoder_size,) * 3, cfg.latent_size,  # the run's form of q(z|c)
+                                       torch.Generator().manual_seed(seed))
     with torch.random.fork_rng():  # torch's Linear initialises from the global generator
         torch.manual_seed(seed)
         head = torch.nn.Linear(cfg.latent_size, goals.shape[1])

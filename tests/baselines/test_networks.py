@@ -3,7 +3,8 @@ import math
 import pytest
 import torch
 
-from baselines.networks import ContextEncoder, Ensemble, TanhGaussianPolicy, kl_to_unit_gaussian, product_of_gaussians
+from baselines.networks import (ContextEncoder, Ensemble, PooledContextEncoder, TanhGaussianPolicy, kl_to_unit_gaussian,
+                               product_of_gaussians)
 
 
 def test_ensemble_members_are_independent_mlps():
@@ -68,3 +69,37 @@ def test_more_context_sharpens_the_posterior():
     var_few = product_of_gaussians(*enc(c[:, :4]))[1]
     var_many = product_of_gaussians(*enc(c))[1]
     assert torch.all(var_many < var_few)
+
+
+def test_pooled_encoder_is_one_gaussian_of_the_whole_context_in_any_order():
+    enc = PooledContextEncoder(3, (8, 8), 2, torch.Generator().manual_seed(0))
+    c = torch.randn(4, 10, 3)
+    mu, var = enc.posterior(c, True)
+    assert mu.shape == var.shape == (4, 2) and torch.all(var > 0)
+    shuffled = c[:, torch.randperm(10)]
+    torch.testing.assert_close(enc.posterior(shuffled, True), (mu, var))  # a set, not a sequence
+    assert not torch.allclose(mu[0], mu[1]), "different contexts give different posteriors"
+    mu_no_ib, var_no_ib = enc.posterior(c, False)
+    torch.testing.assert_close(mu_no_ib, mu)
+    assert torch.all(var_no_ib == 0)
+
+
+def test_pooled_encoder_combines_transitions():
+    """It can read a context as a whole: trained on XOR of two transitions' signs (which no sum of
+    per-transition evidence in a fixed direction can give), it fits it; the product of Gaussians does not."""
+    gen = torch.Generator().manual_seed(0)
+    signs = torch.randint(0, 2, (256, 2), generator=gen).float() * 2 - 1
+    context = signs[:, :, None]  # two one-number transitions per task
+    target = (signs[:, 0] * signs[:, 1])[:, None]  # +1 if the signs agree
+
+    def fitted_error(enc):  # the posterior mean itself fitted to the target
+        opt = torch.optim.Adam(enc.parameters(), lr=1e-3)
+        for _ in range(500):
+            loss = (enc.posterior(context, True)[0] - target).pow(2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        return float(loss.detach())
+
+    assert fitted_error(PooledContextEncoder(1, (32, 32), 1, torch.Generator().manual_seed(1))) < 0.1
+    assert fitted_error(ContextEncoder(1, (32, 32), 1, torch.Generator().manual_seed(1))) > 0.5

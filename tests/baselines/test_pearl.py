@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from baselines.networks import PooledContextEncoder
 from baselines.pearl import (FAMILY_OVERRIDES, PEARL, PRESETS, Optimizers, PEARLAgent, PEARLConfig, bellman_loss,
                              make_config, policy_loss, supervision_loss, update, value_loss)
 
@@ -39,6 +40,11 @@ def test_set_overrides_and_their_errors():
     assert make_config("mtbench/PointDir-v0").prior_actions == "policy"  # PEARL's posterior sampling
     with pytest.raises(ValueError, match="prior_action_hold must be a positive int, got 0"):
         make_config("mtbench/PointDir-v0", "fast", {"prior_action_hold": "0"})
+    with pytest.raises(ValueError, match=r"encoder 'lstm' is not one of \('product', 'pooled'\)"):
+        make_config("mtbench/PointDir-v0", "fast", {"encoder": "lstm"})
+    assert make_config("mtbench/PointDir-v0").encoder == "product"  # PEARL's product of Gaussians
+    with pytest.raises(ValueError, match="num_train_tasks must be a non-negative int, got -1"):
+        make_config("mtbench/PointDir-v0", "fast", {"num_train_tasks": "-1"})
     with pytest.raises(ValueError, match=r"preset 'quick' is not one of \['demo', 'fast', 'long', 'paper', 'smoke'\]"):
         make_config("mtbench/PointDir-v0", "quick")
     with pytest.raises(ValueError, match="unknown mtbench id"):
@@ -124,6 +130,30 @@ def test_task_supervision_trains_a_read_out_of_the_posterior_toward_the_tasks_fe
     assert after < 0.5 * constant_floor < before, (before, constant_floor, after)
     with pytest.raises(ValueError, match="task_supervision_weight must be >= 0"):
         small_cfg(task_supervision_weight=-1.0)
+
+
+def test_the_pooled_encoder_is_trained_by_the_same_update():
+    cfg = small_cfg(encoder="pooled")
+    agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    assert isinstance(agent.encoder, PooledContextEncoder)
+    opt = Optimizers.create(agent, cfg)
+    before = {k: v.clone() for k, v in agent.state_dict().items() if k.startswith("encoder.")}
+    stats = update(agent, opt, cfg, *make_batch(), torch.Generator().manual_seed(1))
+    assert all(not torch.equal(before[k], agent.state_dict()[k]) for k in before)  # every encoder tensor moved
+    assert all(np.isfinite(float(v)) for v in stats.values())
+
+
+def test_more_train_tasks_extend_the_split_and_keep_the_test_tasks():
+    own = PEARL("mtbench/PointGoal-v0", make_config("mtbench/PointGoal-v0", "smoke"), seed=0)
+    more = PEARL("mtbench/PointGoal-v0", make_config("mtbench/PointGoal-v0", "smoke", {"num_train_tasks": "300"}), seed=0)
+    try:
+        assert len(more.train_tasks) == 300 and len(own.train_tasks) < 300
+        assert more.train_tasks[:len(own.train_tasks)] == own.train_tasks
+        assert more.test_tasks == own.test_tasks
+        assert len(more.replay.buffers) == len(more.enc_replay.buffers) == 300
+    finally:
+        own.close()
+        more.close()
 
 
 def test_bf16_update_runs_and_stays_finite():
