@@ -20,8 +20,9 @@ on the other 30 against the constant guess), with the row made of:
   synthetic rows);
 - ``s, a, r, s' standardised``: the row with ``use_next_obs_in_context``, standardised;
 
-then PEARL's row with 4× the steps (8000: is it the training that is short?); and then, on PEARL's
-own row, the pooled encoder (``encoder='pooled'``,
+then PEARL's row with 4× the steps (8000: is it the training that is short?), and with 880 more
+train goals drawn from the distribution beside the 120 (contexts collected anew for all 1030 tasks;
+is it the number of train tasks?); and then, on PEARL's own row, the pooled encoder (``encoder='pooled'``,
 :class:`baselines.networks.PooledContextEncoder`: the mean of per-transition features, then an
 MLP to one Gaussian) of the same widths in place of the product of Gaussians.
 
@@ -121,11 +122,15 @@ def main() -> None:
           + " ".join(f"{s:.2f}" for s in np.concatenate([data['obs'], data['actions'], data['rewards']], -1)
                      .reshape(-1, 13).std(0)), flush=True)
     variants = row_variants(data)
-    runs = [(name, rows, ContextEncoder, "product of Gaussians", 2000) for name, rows in variants.items()]
-    runs += [("s, a, r", variants["s, a, r"], ContextEncoder, "product of Gaussians", 8000),
-             ("s, a, r", variants["s, a, r"], PooledContextEncoder, "pooled", 2000)]
-    for name, rows, encoder_class, encoder_name, steps in runs:
-        errors = [held_out_error(rows, goals, seed, encoder_class, steps) for seed in range(3)]
+    more_goals, more_data = collect(seed=0, extra_goals=880)
+    # (encoder, row, its rows, goals, Adam steps, extra train goals)
+    runs = [("product of Gaussians", name, rows, goals, 2000, 0) for name, rows in variants.items()]
+    runs += [("product of Gaussians", "s, a, r", variants["s, a, r"], goals, 8000, 0),
+             ("product of Gaussians", "s, a, r, 1000 train goals", row_variants(more_data)["s, a, r"], more_goals, 2000, 880),
+             ("pooled", "s, a, r", variants["s, a, r"], goals, 2000, 0)]
+    for encoder_name, name, rows, g, steps, extra in runs:
+        encoder_class = PooledContextEncoder if encoder_name == "pooled" else ContextEncoder
+        errors = [held_out_error(rows, g, seed, encoder_class, steps, extra) for seed in range(3)]
         held, train = np.array([e[0] for e in errors]), np.array([e[1] for e in errors])
         print(f"{encoder_name:20s} {name:26s} {steps:5d} steps: held-out squared error {held.mean():.3f} "
               f"({held.min():.3f}-{held.max():.3f}), train {train.mean():.3f}; constant guess {errors[0][2]:.3f}",
