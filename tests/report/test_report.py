@@ -246,3 +246,11 @@ def test_a_field_added_later_and_set_tells_its_runs_from_older_runs_that_lack_it
     assert labels == {"old": "pearl prior_action_hold=1 prior_actions=policy",
                       "default": "pearl prior_action_hold=1 prior_actions=policy",
                       "explore": "pearl prior_action_hold=25 prior_actions=uniform"}
+    root = tmp_path / "later"
+    write_run(root, "old", seed=0)  # made before encoder and num_train_tasks existed: a product of Gaussians, 150 tasks
+    write_run(root, "pooled", seed=1, config={"encoder": "pooled", "num_train_tasks": 0})
+    write_run(root, "more", seed=2, config={"encoder": "product", "num_train_tasks": 1000})
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels == {"old": "pearl encoder=product num_train_tasks=0",
+                      "pooled": "pearl encoder=pooled num_train_tasks=0",
+                      "more": "pearl encoder=product num_train_tasks=1000"}
