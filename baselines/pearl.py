@@ -172,8 +172,8 @@ class PEARLConfig:
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
-    to one Gaussian (``PooledContextEncoder``), which can combine transitions (a goal seen through distances
-    needs their intersection, not their independent sum; baselines/README.md). Same widths either way."""
+    to one Gaussian (``PooledContextEncoder``), which can combine transitions rather than add up their evidence.
+    Same widths either way. On WheelGoal's contexts, supervised, it did no better (baselines/README.md)."""
 
     def __post_init__(self):
         check_config(self)
@@ -207,8 +207,9 @@ def check_config(cfg: PEARLConfig) -> None:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
-    for name in ["num_train_tasks", "num_initial_steps", "num_steps_prior", "num_steps_posterior", "num_extra_rl_steps_posterior",
-                 "num_exp_traj_eval", "num_eval_tasks", "keep_episodes_per_type", "keep_episodes_every"]:
+    for name in ["num_train_tasks", "num_initial_steps", "num_steps_prior", "num_steps_posterior",
+                 "num_extra_rl_steps_posterior", "num_exp_traj_eval", "num_eval_tasks", "keep_episodes_per_type",
+                 "keep_episodes_every"]:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name} must be a non-negative int, got {value!r}")
