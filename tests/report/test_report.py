@@ -237,20 +237,27 @@ def test_reward_modes_of_one_agent_are_compared_on_normalised_scores(tmp_path):
     assert re.search(r"; dir: balanced 0\.(59|60)\d", line) and re.search(r"; goal: balanced 0\.(19|20)\d", line)
 
 
-def test_a_field_added_later_and_set_tells_its_runs_from_older_runs_that_lack_it(tmp_path):
+# Runs made before a field existed (no such key in config.json) against runs that set it: the old ones are
+# compared as the value they ran with (RAN_WITH), so they group with runs that set that value and apart from others.
+LATER_FIELDS = {
+    "prior_actions": ({"explore": {"prior_actions": "uniform", "prior_action_hold": 25},
+                       "default": {"prior_actions": "policy", "prior_action_hold": 1}},
+                      {"old": "pearl prior_action_hold=1 prior_actions=policy",
+                       "default": "pearl prior_action_hold=1 prior_actions=policy",
+                       "explore": "pearl prior_action_hold=25 prior_actions=uniform"}),
+    "encoder": ({"pooled": {"encoder": "pooled", "num_train_tasks": 0},
+                 "more": {"encoder": "product", "num_train_tasks": 1000}},
+                {"old": "pearl encoder=product num_train_tasks=0",
+                 "pooled": "pearl encoder=pooled num_train_tasks=0",
+                 "more": "pearl encoder=product num_train_tasks=1000"}),
+}
+
+
+@pytest.mark.parametrize("field", sorted(LATER_FIELDS))
+def test_a_field_added_later_and_set_tells_its_runs_from_older_runs_that_lack_it(tmp_path, field):
+    newer, expected = LATER_FIELDS[field]
     root = tmp_path / "runs"
-    write_run(root, "old", seed=0)  # made before prior_actions existed: it ran PEARL's own exploration
-    write_run(root, "explore", seed=1, config={"prior_actions": "uniform", "prior_action_hold": 25})
-    write_run(root, "default", seed=2, config={"prior_actions": "policy", "prior_action_hold": 1})
-    labels = {r.path.name: r.label for r in load_runs([root])}
-    assert labels == {"old": "pearl prior_action_hold=1 prior_actions=policy",
-                      "default": "pearl prior_action_hold=1 prior_actions=policy",
-                      "explore": "pearl prior_action_hold=25 prior_actions=uniform"}
-    root = tmp_path / "later"
-    write_run(root, "old", seed=0)  # made before encoder and num_train_tasks existed: a product of Gaussians, 150 tasks
-    write_run(root, "pooled", seed=1, config={"encoder": "pooled", "num_train_tasks": 0})
-    write_run(root, "more", seed=2, config={"encoder": "product", "num_train_tasks": 1000})
-    labels = {r.path.name: r.label for r in load_runs([root])}
-    assert labels == {"old": "pearl encoder=product num_train_tasks=0",
-                      "pooled": "pearl encoder=pooled num_train_tasks=0",
-                      "more": "pearl encoder=product num_train_tasks=1000"}
+    write_run(root, "old", seed=0)
+    for seed, (name, config) in enumerate(newer.items(), start=1):
+        write_run(root, name, seed=seed, config=config)
+    assert {r.path.name: r.label for r in load_runs([root])} == expected
