@@ -191,9 +191,10 @@ def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunDa
     u, a = iqm(x), iqm(y)
     gap = inference_gap(x, y)
     if gap is None:
-        few = " and ".join(name for name, r in (("the upper bound", ub), (agent, runs)) if len(r) < 2)
+        few = [name for name, r in (("the upper bound", ub), (agent, runs)) if len(r) < 2]
+        has = "has one seed" if len(few) == 1 else "have one seed each"
         return (f"{where} ({on}), the upper bound reaches {u:.2f} and {agent} {a:.2f}, a difference of {u - a:.2f}; "
-                f"{few} has one seed, so there is no interval and no claim about a gap.")
+                f"{' and '.join(few)} {has}, so there is no interval and no claim about a gap.")
     g, lo, hi = gap
     text = f"{where} ({on}), the upper bound reaches {u:.2f} and {agent} {a:.2f}: a gap of {g:.2f} [{lo:.2f}, {hi:.2f}]"
     none = lo <= 0 <= hi

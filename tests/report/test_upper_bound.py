@@ -95,6 +95,10 @@ def test_one_seed_gives_no_interval_and_no_claim(tmp_path):
     table, text = yardstick(group(load_runs([root])))
     assert all(row[7].endswith("(one seed: no interval)") for row in table.rows)
     assert all("the upper bound has one seed, so there is no interval and no claim about a gap" in t for t in text)
+    write_run(tmp_path / "one", "kt-s0", algo="known-task-sac", level=0.9)
+    write_run(tmp_path / "one", "pearl-s0", seed=0, level=0.2)
+    table, text = yardstick(group(load_runs([tmp_path / "one"])))
+    assert all("the upper bound and pearl have one seed each, so there is no interval" in t for t in text)
 
 
 def test_different_budgets_are_not_read_as_inference(tmp_path):
