@@ -498,5 +498,10 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                                  run_commit(r)[:10]) for r in runs))]
     (out / "report.md").write_text(to_markdown(blocks))
     (out / "report.html").write_text(to_html(blocks, out))
+    # A report made again into the same folder from other runs leaves no figure of the earlier one behind.
+    shown = {b.path for b in blocks if b.kind == "figure"}
+    for stale in (out / "figures").glob("*.png"):
+        if f"figures/{stale.name}" not in shown:
+            stale.unlink()
     return out / "report.md"
 

@@ -93,6 +93,17 @@ def test_report_has_its_tables_figures_and_is_deterministic(runs, tmp_path):
     assert "P(X > Y)" in text and "gradient steps/s" in text
 
 
+def test_a_report_made_again_into_its_folder_keeps_only_its_own_figures(runs, tmp_path):
+    out = tmp_path / "report"
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "filmstrip_r7_test0_dir_filmstrip.png").write_bytes(b"from an earlier report")
+    (out / "figures" / "notes.txt").write_text("not a figure")
+    text = make_report([runs], out).read_text()
+    pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert pngs and all(f"figures/{name}" in text for name in pngs)
+    assert (out / "figures" / "notes.txt").exists()
+
+
 def test_scores_are_normalised_per_task_and_findings_state_the_gaps(runs):
     groups = group(load_runs([runs]))
     pearl = groups["WheelDirGoal-v0 [balanced]"]["pearl"]
