@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
+from baselines.networks import ContextEncoder, PooledContextEncoder
 from mtbench.task import Task
 
 _PATH = Path(__file__).parents[2] / "reports" / "tools" / "task_inference.py"
@@ -45,8 +46,12 @@ def test_supervised_goal_error_learns_goals_from_informative_contexts():
             rewards = -np.linalg.norm(xy - goals[indices][:, None], axis=-1, keepdims=True).astype(np.float32)
             return {"obs": xy, "actions": np.zeros((len(indices), n, 0), np.float32), "rewards": rewards}
 
-    encoder = SimpleNamespace(net=SimpleNamespace(weights=[torch.zeros(1, 3, 8)]))  # only its input width is read
+    encoder = ContextEncoder(3, (32,) * 3, 4)  # the run's encoder: its form and input width are read
     algo = SimpleNamespace(enc_replay=Replay(), agent=SimpleNamespace(encoder=encoder))
     cfg = SimpleNamespace(embedding_batch_size=16, encoder_size=32, latent_size=4, use_next_obs_in_context=False)
+    held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
+    assert held_out < 0.5 * constant, (held_out, constant)
+    # A run with encoder=pooled is checked with a fresh encoder of its own form (a deep set), which learns too.
+    algo.agent.encoder = PooledContextEncoder(3, (32,) * 3, 4)
     held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
     assert held_out < 0.5 * constant, (held_out, constant)
