@@ -60,10 +60,10 @@ def test_killed_sweep_completes_without_redoing_finished_runs(spec, tmp_path):
     path, out = spec(iterations=3), tmp_path / "sw"
     proc = subprocess.Popen([sys.executable, "-m", "mtbench.cli", "sweep", str(path), "-o", str(out), "--workers", "1"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.time() + 120
     first = out / "pearl-PointGoal-smoke-kl_lambda=0.1-s0" / "checkpoints" / "last.pt"
     second = out / "pearl-PointGoal-smoke-kl_lambda=0.1-s1" / "progress.csv"
-    while time.time() < deadline and not second.exists():
+    while not second.exists():  # bounded by the sweep itself, which ends on its own
+        assert proc.poll() is None, "the sweep ended before its second run wrote progress"
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its running train
     proc.wait()

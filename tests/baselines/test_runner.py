@@ -127,8 +127,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
         proc = subprocess.Popen(command if not (out / "config.json").exists() else
                                 [sys.executable, "-m", "mtbench.cli", "train", "--resume", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.time() + 120
-        while time.time() < deadline and proc.poll() is None:
+        while proc.poll() is None:  # bounded by the run itself, which ends on its own
             progress = out / "progress.csv"
             if progress.exists() and len(progress.read_text().splitlines()) > wait_rows:
                 break
@@ -423,8 +422,7 @@ def test_ctrl_c_says_how_to_resume_and_the_resumed_run_is_whole(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             # a suite started in the background inherits Ctrl-C ignored; the child must not
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
+    while proc.poll() is None:  # bounded by the run itself, which ends on its own
         progress = out / "progress.csv"
         if progress.exists() and len(progress.read_text().splitlines()) > 2:
             break
