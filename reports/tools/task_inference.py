@@ -48,7 +48,7 @@ import numpy as np
 import torch
 
 from baselines import runner, sampler
-from baselines.pearl import encoder_input, sample_z
+from baselines.pearl import context_encoder, encoder_input, sample_z
 from mtbench.cli import load_agent
 
 
@@ -189,8 +189,8 @@ def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int
 
     seed = int(rng.integers(2**31))
     width = algo.agent.encoder.net.weights[0].shape[1]
-    encoder = type(algo.agent.encoder)(width, (cfg.encoder_size,) * 3, cfg.latent_size,  # the run's form of q(z|c)
-                                       torch.Generator().manual_seed(seed))
+    encoder = context_encoder(width, (cfg.encoder_size,) * 3, cfg.latent_size, cfg,  # the run's form of q(z|c)
+                              torch.Generator().manual_seed(seed))
     with torch.random.fork_rng():  # torch's Linear initialises from the global generator
         torch.manual_seed(seed)
         head = torch.nn.Linear(cfg.latent_size, goals.shape[1])

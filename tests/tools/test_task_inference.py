@@ -48,10 +48,11 @@ def test_supervised_goal_error_learns_goals_from_informative_contexts():
 
     encoder = ContextEncoder(3, (32,) * 3, 4)  # the run's encoder: its form and input width are read
     algo = SimpleNamespace(enc_replay=Replay(), agent=SimpleNamespace(encoder=encoder))
-    cfg = SimpleNamespace(embedding_batch_size=16, encoder_size=32, latent_size=4, use_next_obs_in_context=False)
+    cfg = SimpleNamespace(embedding_batch_size=16, encoder_size=32, latent_size=4, use_next_obs_in_context=False,
+                          encoder="product")
     held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
     assert held_out < 0.5 * constant, (held_out, constant)
     # A run with encoder=pooled is checked with a fresh encoder of its own form (a deep set), which learns too.
-    algo.agent.encoder = PooledContextEncoder(3, (32,) * 3, 4)
+    algo.agent.encoder, cfg.encoder = PooledContextEncoder(3, (32,) * 3, 4), "pooled"
     held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
     assert held_out < 0.5 * constant, (held_out, constant)
