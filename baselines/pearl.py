@@ -158,7 +158,10 @@ class PEARLConfig:
     task_supervision_weight: float = 0.0
     """Not oyster's (0 is PEARL): weight of an auxiliary encoder loss, the squared error of a linear read-out of
     the posterior mean against the task's features (``TaskDistribution.task_features``), the belief supervision
-    of Humplik et al. 2019. Privileged at meta-training only: meta-test inference is unsupervised as ever."""
+    of Humplik et al. 2019. Privileged at meta-training only: meta-test inference is unsupervised as ever.
+    The encoder's Adam steps along this plus the Bellman loss, so the weight sets only their ratio: on WheelGoal
+    at ``fast`` the supervision's gradient is 0.3% of the critic's at weight 10 and about 20% at 3000
+    (``reports/yardstick/probes/encoder_gradients.txt``)."""
     prior_actions: str = "policy"
     """Not oyster's ('policy' is PEARL): what acts in the episodes whose code comes from the prior, at collection
     (``num_initial_steps``, ``num_steps_prior``) and in the first ``num_exp_traj_eval`` meta-test episodes.
