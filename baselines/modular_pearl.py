@@ -106,6 +106,9 @@ class ModularPEARLConfig(PEARLConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.relabel_tasks != 0:
+            raise ValueError(f"relabel_tasks is PEARL's; Modular PEARL's structures belong to train tasks, so a "
+                             f"relabelled task has none to anneal, got {self.relabel_tasks}")
         if self.task_supervision_weight != 0:
             raise ValueError(f"task_supervision_weight is PEARL's belief supervision; Modular PEARL does not "
                              f"implement it, got {self.task_supervision_weight}")

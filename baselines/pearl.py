@@ -172,6 +172,14 @@ class PEARLConfig:
     """Not oyster's: with ``prior_actions='uniform'``, steps each uniform action is held before the next is drawn
     (temporally coherent noise, in the spirit of MAESN's structured exploration). One-step noise moves a
     wheeled robot only back and forth along its heading; held actions draw arcs (baselines/README.md)."""
+    relabel_tasks: int = 0
+    """Not oyster's (0 is PEARL): how many of each gradient step's ``meta_batch`` tasks are relabelled, each to a new
+    task of its type drawn from the distribution (``TaskDistribution.sample``: never a test task), its RL batch and
+    context being the drawn train task's transitions with their rewards recomputed for the new task
+    (``TaskEnv.relabel_rewards``; Point and Wheel). Hindsight task relabelling as in HTR (Packer et al. 2021), which
+    relabels PEARL's batches to goals the agent reached; here to goals of the task distribution, so the encoder
+    and critic see as many tasks as gradient steps draw without any more collection. Diagnostic: it asks whether
+    the train split's size limits task inference. Belief supervision, if on, targets the new task's features."""
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
@@ -210,7 +218,7 @@ def check_config(cfg: PEARLConfig) -> None:
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
-    for name in ["num_train_tasks", "num_initial_steps", "num_steps_prior", "num_steps_posterior",
+    for name in ["num_train_tasks", "relabel_tasks", "num_initial_steps", "num_steps_prior", "num_steps_posterior",
                  "num_extra_rl_steps_posterior", "num_exp_traj_eval", "num_eval_tasks", "keep_episodes_per_type",
                  "keep_episodes_every"]:
         value = getattr(cfg, name)
@@ -233,6 +241,8 @@ def check_config(cfg: PEARLConfig) -> None:
     if cfg.num_steps_per_eval < cfg.max_path_length:
         raise ValueError(f"num_steps_per_eval ({cfg.num_steps_per_eval}) must hold at least one episode of "
                          f"max_path_length ({cfg.max_path_length})")
+    if not 0 <= cfg.relabel_tasks <= cfg.meta_batch:
+        raise ValueError(f"relabel_tasks must be between 0 and meta_batch ({cfg.meta_batch}), got {cfg.relabel_tasks}")
     if cfg.task_supervision_weight < 0:
         raise ValueError(f"task_supervision_weight must be >= 0, got {cfg.task_supervision_weight}")
     if not 0.0 < cfg.soft_target_tau <= 1.0 or not 0.0 <= cfg.discount <= 1.0:
@@ -609,7 +619,16 @@ class PEARL:
         self.dist = probe.unwrapped.task_distribution
         self.obs_dim = probe.observation_space.shape[0]
         self.act_dim = probe.action_space.shape[0]
-        probe.close()
+        self.relabel_env = probe.unwrapped if cfg.relabel_tasks else None  # kept for its rewards, never stepped
+        if self.relabel_env is None:
+            probe.close()
+        else:
+            try:
+                self.relabel_env.relabel_rewards(self.dist.train_tasks[:1], np.zeros((1, 1, self.obs_dim)),
+                                                 np.zeros((1, 1, self.act_dim)), np.zeros((1, 1, self.obs_dim)))
+            except NotImplementedError as error:
+                raise ValueError(f"relabel_tasks={cfg.relabel_tasks} needs an id whose rewards can be relabelled; "
+                                 f"{env_id} cannot: {error}") from None
         self.train_tasks, self.test_tasks = self.dist.train_tasks, self.dist.test_tasks
         evaluated = cfg.num_eval_tasks or len(self.test_tasks)
         self.eval_test_tasks = self.test_tasks[:evaluated]
@@ -747,9 +766,24 @@ class PEARL:
         encoder's context (drawn from ``self.rng`` in that order), and the belief supervision's targets."""
         inputs = {"batch": self.replay.sample(indices, self.cfg.batch_size, self.rng),
                   "context": self.sample_context(indices)}
+        tasks = [self.train_tasks[i] for i in indices]
+        if self.cfg.relabel_tasks:
+            tasks = self.relabel(tasks, inputs)
         if self.cfg.task_supervision_weight > 0:
-            inputs["task_features"] = np.stack([self.dist.task_features(self.train_tasks[i]) for i in indices])
+            inputs["task_features"] = np.stack([self.dist.task_features(t) for t in tasks])
         return inputs
+
+    def relabel(self, tasks: list, inputs: dict) -> list:
+        """Relabel the last ``relabel_tasks`` entries of a meta-batch in place (``PEARLConfig.relabel_tasks``):
+        each to a new task of its type, drawn after the batch and context from ``self.rng``; returns the step's tasks."""
+        k = self.cfg.relabel_tasks
+        types = self.dist.train_types
+        drawn = self.dist.sample(k * len(types), seed=self.rng)  # round-robin over the types: k of each
+        new = [drawn[j * len(types) + types.index(t.type)] for j, t in enumerate(tasks[-k:])]
+        for part in (inputs["batch"], inputs["context"]):
+            rewards = self.relabel_env.relabel_rewards(new, part["obs"][-k:], part["actions"][-k:], part["next_obs"][-k:])
+            part["rewards"][-k:] = rewards[..., None]
+        return tasks[:-k] + new
 
     def sample_context(self, indices: list[int]) -> dict[str, np.ndarray]:
         """The encoder's context for a meta-batch: embedding_batch_size transitions per task."""
@@ -864,6 +898,8 @@ class PEARL:
     def close(self) -> None:
         self.collect_vec.close()
         self.wide_vec.close()
+        if self.relabel_env is not None:
+            self.relabel_env.close()
 
 
 STAT_NAMES = ("loss_qf", "loss_vf", "loss_policy", "loss_kl", "latent_z_mean_abs", "latent_z_var")

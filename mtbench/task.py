@@ -362,6 +362,8 @@ class TaskDistribution:
                 if name == task.type:
                     out[start:start + kind.num_features] = kind.param_features(task.params)
                 start += kind.num_features
+            if task.split == "sampled":  # unbounded in number (PEARL's relabelling draws one a step): not kept
+                return out
             cache[task] = out
         return cache[task].copy()
 

@@ -7,6 +7,11 @@ three methods: ``_apply_task(task)`` (choose the reward function, move markers),
 ``_reset_state() -> obs`` and ``_transition(action) -> (obs, reward, terminated, truncated, info)``.
 MuJoCo families get the last two half-written by :class:`mtbench.mujoco_env.MujocoEnv`.
 
+A family whose reward is a function of the transition alone (the body's position is in the
+observation) also supplies ``relabel_rewards(tasks, obs, actions, next_obs)``: the rewards those
+transitions would have earned under other tasks, what hindsight task relabelling needs (Point and
+Wheel do; the others' observations omit the position their rewards read, so they raise).
+
 Two readouts serve recorded episodes (``mtbench.episodes``) and drawings of them: every family
 supplies ``body_pose()``, and a family whose tasks point somewhere overrides ``task_marks()``.
 
@@ -29,6 +34,7 @@ from mtbench.task import Task, TaskDistribution
 REWARD_MODES = ("original", "balanced")
 _FLOAT64 = np.dtype(np.float64)
 RESET_OPTIONS = ("task",)
+RELABEL_FAMILIES = ("PointEnv", "WheelEnv")  # the families with TaskEnv.relabel_rewards
 # The largest weight, tolerance, bonus or noise scale an option takes: far beyond any sensible value, and
 # small enough that a reward built from it stays finite.
 MAX_OPTION = 1e6
@@ -188,6 +194,34 @@ class TaskEnv(gym.Env):
 
     def _transition(self, action: np.ndarray):
         raise NotImplementedError
+
+    def relabel_rewards(self, tasks, obs, actions, next_obs) -> np.ndarray:
+        """The reward each transition would have earned under each of ``tasks``, in this env's reward mode.
+
+        ``obs``, ``actions`` and ``next_obs`` have shape (len(tasks), n, dim): row i holds n transitions
+        to score under ``tasks[i]`` (transitions collected under any task, since the dynamics do not
+        depend on it). Returns float64 rewards of shape (len(tasks), n), equal to what ``step`` paid up
+        to the precision of the stored observations. Only for families whose reward the transition
+        determines; the others raise NotImplementedError.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} cannot relabel rewards: its reward reads state that its observation omits; "
+            f"the families that can are {list(RELABEL_FAMILIES)}")
+
+    def _relabel_inputs(self, tasks, obs, actions, next_obs) -> tuple[tuple[Task, ...], np.ndarray, np.ndarray, np.ndarray]:
+        """``relabel_rewards``' arguments checked (tasks of this distribution, matching shapes) as float64 arrays."""
+        tasks = tuple(tasks)
+        for task in tasks:
+            self.task_distribution.check(task)
+        obs, actions, next_obs = (np.asarray(a, np.float64) for a in (obs, actions, next_obs))
+        want = {"obs": self.observation_space.shape[0], "actions": self.action_space.shape[0],
+                "next_obs": self.observation_space.shape[0]}
+        n = obs.shape[1] if obs.ndim == 3 else None
+        for name, array in zip(want, (obs, actions, next_obs)):
+            if array.ndim != 3 or array.shape[:2] != (len(tasks), n) or array.shape[2] != want[name]:
+                raise ValueError(f"{name} must have shape (len(tasks)={len(tasks)}, n, {want[name]}) with the same n "
+                                 f"as obs, got {array.shape}")
+        return tasks, obs, actions, next_obs
 
     def body_pose(self) -> dict[str, float]:
         """Where the body is now, by name: ``"x"``, ``"y"`` (m, the world frame) where it moves in a plane,

@@ -106,6 +106,15 @@ class PlanarBatch:
             else:
                 self.direction[i] = (math.cos(theta) / dt, math.sin(theta) / dt)
 
+    @classmethod
+    def relabelled(cls, tasks: Sequence[Task], n: int, reward_mode: str, **coefficients) -> PlanarBatch:
+        """The batch of ``len(tasks) * n`` rows whose rows ``i*n`` to ``i*n + n - 1`` are ``tasks[i]``
+        (:meth:`mtbench.TaskEnv.relabel_rewards`' layout), built from ``len(tasks)`` tasks."""
+        batch = cls(tasks, reward_mode, **coefficients)
+        for name in ("is_goal", "is_dir", "direction", "goal"):
+            setattr(batch, name, np.repeat(getattr(batch, name), n, axis=0))
+        return batch
+
     def reward(self, xy0: np.ndarray, xy1: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """``(reward, info)`` for positions ``xy0`` and ``xy1`` of shape (n, 2)."""
         delta = xy1 - xy0

@@ -75,7 +75,7 @@ from gymnasium import spaces
 
 from mtbench.task import Task, TaskDistribution, angle_task, square_goal_task
 from mtbench.task_env import TaskEnv, family_options, float_option, int_option, type_names
-from mtbench.tasks.planar import planar_marks, planar_reward
+from mtbench.tasks.planar import PlanarBatch, planar_marks, planar_reward
 
 TYPES = ("dir", "goal")
 OBS_DIM = 2
@@ -186,6 +186,14 @@ class PointEnv(TaskEnv):
     def oracle(self):
         """The scripted controller for the current task (see :func:`mtbench.oracle_policy`)."""
         return PointOracle(self)
+
+    def relabel_rewards(self, tasks, obs, actions, next_obs) -> np.ndarray:
+        """See :meth:`mtbench.TaskEnv.relabel_rewards`: the planar reward of the observed positions."""
+        tasks, obs, actions, next_obs = self._relabel_inputs(tasks, obs, actions, next_obs)
+        t, n = obs.shape[:2]
+        planar = PlanarBatch.relabelled(tasks, n, self.reward_mode, dt=DT, goal_tolerance=self.goal_tolerance,
+                                        goal_bonus=self.goal_bonus)
+        return planar.reward(obs.reshape(t * n, 2), next_obs.reshape(t * n, 2))[0].reshape(t, n)
 
 
 class PointOracle:

@@ -227,6 +227,16 @@ class WheelEnv(MujocoEnv):
         """The scripted controller for the current task (see :func:`mtbench.oracle_policy`)."""
         return WheelOracle(self)
 
+    def relabel_rewards(self, tasks, obs, actions, next_obs) -> np.ndarray:
+        """See :meth:`mtbench.TaskEnv.relabel_rewards`: the planar reward of the observations' (x, y), less the control cost."""
+        tasks, obs, actions, next_obs = self._relabel_inputs(tasks, obs, actions, next_obs)
+        t, n = obs.shape[:2]
+        planar = PlanarBatch.relabelled(tasks, n, self.reward_mode, dt=self.dt, goal_tolerance=self.goal_tolerance,
+                                        goal_bonus=self.goal_bonus)
+        reward, _ = planar.reward(obs[:, :, :2].reshape(t * n, 2), next_obs[:, :, :2].reshape(t * n, 2))
+        ctrl = self.ctrl_cost_weight * (actions[:, :, 0] * actions[:, :, 0] + actions[:, :, 1] * actions[:, :, 1])
+        return reward.reshape(t, n) - ctrl
+
     # The vector env's path: the same step for a batch of envs, as arrays.
     @classmethod
     def batch_tasks(cls, envs: Sequence[WheelEnv]) -> dict:

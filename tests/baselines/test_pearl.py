@@ -156,6 +156,50 @@ def test_more_train_tasks_extend_the_split_and_keep_the_test_tasks():
         more.close()
 
 
+def test_relabelled_tasks_get_new_tasks_of_their_type_and_rewards_recomputed_for_them():
+    env_id = "mtbench/PointDirGoal-v0"
+    cfg = make_config(env_id, "smoke", {"relabel_tasks": "2", "task_supervision_weight": "1", "meta_batch": "4"})
+    algo = PEARL(env_id, cfg, seed=0)
+    plain = PEARL(env_id, make_config(env_id, "smoke", {"task_supervision_weight": "1", "meta_batch": "4"}), seed=0)
+    try:
+        algo.initial_collection()
+        plain.initial_collection()
+        indices = [0, 1, 2, 3]  # PointDirGoal's train split alternates dir, goal
+        got, same = algo.step_inputs(indices), plain.step_inputs(indices)
+        for part in ("batch", "context"):  # the first meta_batch - relabel_tasks entries are untouched
+            for name in ("obs", "actions", "rewards", "next_obs"):
+                np.testing.assert_array_equal(got[part][name][:2], same[part][name][:2])
+                if name != "rewards":
+                    np.testing.assert_array_equal(got[part][name][2:], same[part][name][2:])
+        features = {tuple(algo.dist.task_features(t)): t for t in algo.dist.train_tasks}
+        for j in (2, 3):
+            source = algo.train_tasks[indices[j]]
+            assert tuple(got["task_features"][j]) not in features  # a new task, not a train task's
+            assert got["task_features"][j][:2].tolist() == algo.dist.task_features(source)[:2].tolist()  # its type
+            for part in ("batch", "context"):
+                rewards = got[part]["rewards"][j, :, 0]
+                assert np.abs(rewards - same[part]["rewards"][j, :, 0]).max() > 1e-3
+                # the new task's rewards, from its features (one-hot, then dir's (cos, sin), then goal's (x, y))
+                obs, next_obs, f = got[part]["obs"][j], got[part]["next_obs"][j], got["task_features"][j]
+                if source.type == "goal":
+                    expected = -np.linalg.norm(next_obs - f[4:6], axis=1)
+                else:
+                    expected = (next_obs - obs) @ f[2:4] / algo.relabel_env.dt
+                np.testing.assert_allclose(rewards, expected, atol=1e-4)
+    finally:
+        algo.close()
+        plain.close()
+
+
+def test_relabelling_needs_relabellable_rewards_and_at_most_a_meta_batch():
+    with pytest.raises(ValueError, match=r"relabel_tasks must be between 0 and meta_batch \(16\), got 17"):
+        make_config("mtbench/PointGoal-v0", "smoke", {"relabel_tasks": "17", "meta_batch": "16"})
+    cfg = make_config("mtbench/HalfCheetahForwardBackward-v0", "smoke", {"relabel_tasks": "1"})
+    with pytest.raises(ValueError, match=r"relabel_tasks=1 needs an id whose rewards can be relabelled; "
+                                         r"mtbench/HalfCheetahForwardBackward-v0 cannot"):
+        PEARL("mtbench/HalfCheetahForwardBackward-v0", cfg, seed=0)
+
+
 def test_bf16_update_runs_and_stays_finite():
     cfg = small_cfg(precision="bf16")
     agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
