@@ -140,6 +140,7 @@ def _train_or_resume(args: argparse.Namespace) -> int:
         extend = [_int("num_iterations", overrides["num_iterations"])] if "num_iterations" in overrides else []
         kwargs = {"device": overrides["device"]} if "device" in overrides else {}
         load_agent(_run_algo(args.resume)).resume(args.resume, *extend, **kwargs)
+        print(f"run written to {args.resume}")  # as a fresh run says, so a log tells a finished resume from a stopped one
         return 0
     missing = [flag for flag, value in (("ALGO", args.algo), ("--env", args.env), ("--out", args.out)) if not value]
     if missing:

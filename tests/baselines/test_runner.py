@@ -118,7 +118,7 @@ def test_same_seed_same_progress(tmp_path, algo):
     assert rows(smoke(tmp_path / "c", seed=1, algo=algo)) != rows(a)
 
 
-def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
+def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo, capsys):
     reference = smoke(tmp_path / "reference", iterations=6, algo=algo, keep_episodes_every=1)
     out = tmp_path / "killed"
     command = [sys.executable, "-m", "mtbench.cli", "train", algo, "--env", ENV, "--preset", "smoke",
@@ -134,7 +134,9 @@ def test_resume_after_sigkill_gives_the_uninterrupted_progress(tmp_path, algo):
             time.sleep(0.02)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
+    capsys.readouterr()
     assert main(["train", "--resume", str(out)]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"run written to {out}")  # a finished resume says so
     assert rows(out) == rows(reference)
     assert evals(out) == evals(reference)
     assert kept(out) == kept(reference), "kept episodes duplicated or lost by a resume"
