@@ -261,6 +261,9 @@ LATER_FIELDS = {
                 {"old": "pearl encoder=product num_train_tasks=0",
                  "pooled": "pearl encoder=pooled num_train_tasks=0",
                  "more": "pearl encoder=product num_train_tasks=1000"}),
+    "relabel_tasks": ({"relabelled": {"relabel_tasks": 4}, "default": {"relabel_tasks": 0}},
+                      {"old": "pearl relabel_tasks=0", "default": "pearl relabel_tasks=0",
+                       "relabelled": "pearl relabel_tasks=4"}),
 }
 
 
