@@ -29,7 +29,7 @@ demo: $(STAMP)
 	$(BIN)/mtbench report $(DEMO)/pearl $(DEMO)/known-task-sac $(DEMO_REFERENCE) -o $(DEMO)/report --title "make demo: PEARL and the upper bound on Wheel-Dir-Goal, a short run [demo] against the committed runs [fast]"
 
 test: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q --durations=15
 
 bench: $(STAMP)
 	MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE $(BIN)/python -m pytest benchmarks -q -s --benchmark-columns=mean,stddev,rounds

@@ -105,6 +105,9 @@ class ModularPEARLConfig(PEARLConfig):
     """Recent worse-proposal loss increases that map acceptance rates to temperatures."""
 
     def __post_init__(self):
+        if self.encoder_gradient != "critic":
+            raise ValueError(f"encoder_gradient is PEARL's (with its belief supervision, which Modular PEARL does not "
+                             f"implement); Modular PEARL's encoder learns from the critic, got {self.encoder_gradient!r}")
         super().__post_init__()
         if self.relabel_tasks != 0:
             raise ValueError(f"relabel_tasks is PEARL's; Modular PEARL's structures belong to train tasks, so a "

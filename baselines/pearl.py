@@ -180,6 +180,14 @@ class PEARLConfig:
     relabels PEARL's batches to goals the agent reached; here to goals of the task distribution, so the encoder
     and critic see as many tasks as gradient steps draw without any more collection. Diagnostic: it asks whether
     the train split's size limits task inference. Belief supervision, if on, targets the new task's features."""
+    encoder_gradient: str = "critic"
+    """Not oyster's ('critic' is PEARL): what trains the encoder besides the KL. 'critic': the Bellman loss, through
+    z into the Q functions (PEARL; plus the belief supervision where ``task_supervision_weight`` > 0). 'supervision':
+    the Q functions get z detached, so the encoder learns only the belief supervision (it needs
+    ``task_supervision_weight`` > 0): a belief network trained apart from the policy and critics, which condition on
+    its z, as in Humplik et al. 2019. On WheelGoal the critic's gradient is 5 to 300 times the supervision's and
+    its encoder places the train goals from replay contexts (R² 0.9) and not from fresh episodes of the same
+    tasks (0.3-0.5; baselines/README.md)."""
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
@@ -193,6 +201,7 @@ class PEARLConfig:
 PRECISIONS = ("fp32", "bf16")
 PRIOR_ACTIONS = ("policy", "uniform")
 ENCODERS = ("product", "pooled")
+ENCODER_GRADIENTS = ("critic", "supervision")
 
 
 LEARNING_RATES = ("policy_lr", "qf_lr", "vf_lr", "context_lr")
@@ -245,6 +254,11 @@ def check_config(cfg: PEARLConfig) -> None:
         raise ValueError(f"relabel_tasks must be between 0 and meta_batch ({cfg.meta_batch}), got {cfg.relabel_tasks}")
     if cfg.task_supervision_weight < 0:
         raise ValueError(f"task_supervision_weight must be >= 0, got {cfg.task_supervision_weight}")
+    if cfg.encoder_gradient not in ENCODER_GRADIENTS:
+        raise ValueError(f"encoder_gradient {cfg.encoder_gradient!r} is not one of {ENCODER_GRADIENTS}")
+    if cfg.encoder_gradient == "supervision" and cfg.task_supervision_weight == 0:
+        raise ValueError("encoder_gradient='supervision' trains the encoder on the belief supervision alone, so it "
+                         "needs task_supervision_weight > 0, got 0")
     if not 0.0 < cfg.soft_target_tau <= 1.0 or not 0.0 <= cfg.discount <= 1.0:
         raise ValueError(f"soft_target_tau must be in (0, 1] and discount in [0, 1], got "
                          f"{cfg.soft_target_tau} and {cfg.discount}")
@@ -561,6 +575,8 @@ def update(agent: PEARLAgent, opt: Optimizers, cfg: PEARLConfig, batch: dict[str
         structures = structures(z.detach())
     z_rows = z.repeat_interleave(b, dim=0)
     z_fixed = z_rows.detach()
+    if cfg.encoder_gradient == "supervision":  # the Bellman loss stops at z: the encoder is a belief network
+        z_rows = z_fixed
     with devices.autocast(cfg.precision, device):
         new_actions, mean, log_std, log_pi, _ = agent.pi(flat["obs"], z_fixed, structures, generator=generator)
         q_pred = agent.q(flat["obs"], flat["actions"], z_rows, structures)

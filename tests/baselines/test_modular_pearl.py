@@ -200,6 +200,8 @@ def test_config_family_defaults_and_errors():
         make_config("mtbench/WheelDirGoal-v0", "fast", {"num_edge_types": "1"})
     with pytest.raises(ValueError, match="unknown config field 'num_node'"):
         make_config("mtbench/WheelDirGoal-v0", "fast", {"num_node": "2"})
+    with pytest.raises(ValueError, match="encoder_gradient is PEARL's .* got 'supervision'"):
+        make_config("mtbench/WheelDirGoal-v0", "fast", {"encoder_gradient": "supervision"})
 
 
 @pytest.mark.parametrize("latent", [True, False])

@@ -132,6 +132,35 @@ def test_task_supervision_trains_a_read_out_of_the_posterior_toward_the_tasks_fe
         small_cfg(task_supervision_weight=-1.0)
 
 
+def test_a_belief_encoder_learns_from_the_supervision_alone_and_the_critic_still_from_z():
+    cfg = small_cfg(task_supervision_weight=5.0, kl_lambda=0.0, encoder_gradient="supervision")
+    agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    agent.add_task_head(3, torch.Generator().manual_seed(2))
+    pearl_agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    pearl_agent.add_task_head(3, torch.Generator().manual_seed(2))
+    batch, context = make_batch()
+    targets = torch.eye(3)[torch.arange(len(context)) % 3]
+    # The encoder's gradient is the supervision's, computed on its own: the Bellman loss stops at z.
+    expected = torch.autograd.grad(cfg.task_supervision_weight * supervision_loss(
+        agent.task_head(agent.encode(context)[0]), targets), list(agent.encoder.parameters()))
+    q_before = [p.clone() for p in agent.qf.parameters()]
+    update(agent, Optimizers.create(agent, cfg), cfg, batch, context, torch.Generator().manual_seed(1),
+           task_features=targets)
+    for g, p in zip(expected, agent.encoder.parameters()):
+        torch.testing.assert_close(p.grad, g)
+    assert any(not torch.equal(a, b) for a, b in zip(q_before, agent.qf.parameters()))  # the critic still learns
+    # PEARL's encoder (encoder_gradient='critic') gets the Bellman loss's gradient on top.
+    critic_cfg = small_cfg(task_supervision_weight=5.0, kl_lambda=0.0)
+    update(pearl_agent, Optimizers.create(pearl_agent, critic_cfg), critic_cfg, batch, context,
+           torch.Generator().manual_seed(1), task_features=targets)
+    assert any(not torch.allclose(p.grad, g) for g, p in zip(expected, pearl_agent.encoder.parameters()))
+    with pytest.raises(ValueError, match=r"encoder_gradient='supervision' .* needs task_supervision_weight > 0, got 0"):
+        small_cfg(encoder_gradient="supervision")
+    with pytest.raises(ValueError, match=r"encoder_gradient 'policy' is not one of \('critic', 'supervision'\)"):
+        small_cfg(encoder_gradient="policy")
+    assert PEARLConfig().encoder_gradient == "critic"  # PEARL's
+
+
 def test_the_pooled_encoder_is_trained_by_the_same_update():
     cfg = small_cfg(encoder="pooled")
     agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))

@@ -264,6 +264,9 @@ LATER_FIELDS = {
     "relabel_tasks": ({"relabelled": {"relabel_tasks": 4}, "default": {"relabel_tasks": 0}},
                       {"old": "pearl relabel_tasks=0", "default": "pearl relabel_tasks=0",
                        "relabelled": "pearl relabel_tasks=4"}),
+    "encoder_gradient": ({"belief": {"encoder_gradient": "supervision"}, "default": {"encoder_gradient": "critic"}},
+                         {"old": "pearl encoder_gradient=critic", "default": "pearl encoder_gradient=critic",
+                          "belief": "pearl encoder_gradient=supervision"}),
 }
 
 
