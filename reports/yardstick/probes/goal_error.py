@@ -33,10 +33,25 @@ class _Told:
         self.task, self.goal_tolerance = task, env.goal_tolerance
 
 
+def normalised_with_error(env, tasks, refs, rms: float, draws: int, rng: np.random.Generator) -> list[float]:
+    """Per task, the oracle's oracle-normalised return when told the goal with a Gaussian error of ``rms`` metres,
+    averaged over ``draws`` draws (one draw at ``rms`` 0); ``refs`` are ``runner.reference_returns``'s tasks."""
+    base = env.unwrapped
+    per_task = []
+    for i, (task, ref) in enumerate(zip(tasks, refs)):
+        scores = []
+        for _ in range(draws if rms > 0 else 1):
+            wrong = np.asarray(task.params["goal"]) + rng.normal(0.0, rms / np.sqrt(2), 2)
+            told = dataclasses.replace(task, params={**task.params, "goal": tuple(float(v) for v in wrong)})
+            ret = episode_return(env, WheelOracle(_Told(base, told)), task, seed=i)[0]
+            scores.append((ret - ref["random"]) / (ref["oracle"] - ref["random"]))
+        per_task.append(float(np.mean(scores)))
+    return per_task
+
+
 def main() -> None:
     env = gym.make(ENV_ID, max_episode_steps=200)
-    base = env.unwrapped
-    tasks = base.task_distribution.test_tasks
+    tasks = env.unwrapped.task_distribution.test_tasks
     refs = runner.reference_returns(ENV_ID, "original", tasks, 200)["tasks"]
     goals = np.array([t.params["goal"] for t in tasks], dtype=np.float64)
     total_var = float(((goals - goals.mean(0)) ** 2).sum(1).mean())
@@ -46,19 +61,9 @@ def main() -> None:
     print("| --- | --- | --- | --- |")
     rng = np.random.default_rng(0)
     for rms in (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5):
-        per_task = []
-        for i, (task, ref) in enumerate(zip(tasks, refs)):
-            scores = []
-            for _ in range(DRAWS if rms > 0 else 1):
-                wrong = np.asarray(task.params["goal"]) + rng.normal(0.0, rms / np.sqrt(2), 2)
-                told = dataclasses.replace(task, params={**task.params, "goal": tuple(float(v) for v in wrong)})
-                oracle = WheelOracle(_Told(base, told))
-                ret = episode_return(env, oracle, task, seed=i)[0]
-                scores.append((ret - ref["random"]) / (ref["oracle"] - ref["random"]))
-            per_task.append(float(np.mean(scores)))
-        s = np.sort(per_task)
+        s = np.sort(normalised_with_error(env, tasks, refs, rms, DRAWS, rng))
         iqm = float(s[len(s) // 4: len(s) - len(s) // 4].mean())
-        print(f"| {rms:.2f} | {1 - rms ** 2 / total_var:.2f} | {np.mean(per_task):.3f} | {iqm:.3f} |", flush=True)
+        print(f"| {rms:.2f} | {1 - rms ** 2 / total_var:.2f} | {s.mean():.3f} | {iqm:.3f} |", flush=True)
     env.close()
 
 
