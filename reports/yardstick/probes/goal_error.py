@@ -17,8 +17,9 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 
-import mtbench
+import mtbench  # noqa: F401  (registers the ids)
 from baselines import runner
+from mtbench.report.stats import iqm
 from mtbench.rollout import episode_return
 from mtbench.tasks.wheel import WheelOracle
 
@@ -61,9 +62,8 @@ def main() -> None:
     print("| --- | --- | --- | --- |")
     rng = np.random.default_rng(0)
     for rms in (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5):
-        s = np.sort(normalised_with_error(env, tasks, refs, rms, DRAWS, rng))
-        iqm = float(s[len(s) // 4: len(s) - len(s) // 4].mean())
-        print(f"| {rms:.2f} | {1 - rms ** 2 / total_var:.2f} | {s.mean():.3f} | {iqm:.3f} |", flush=True)
+        scores = normalised_with_error(env, tasks, refs, rms, DRAWS, rng)
+        print(f"| {rms:.2f} | {1 - rms ** 2 / total_var:.2f} | {np.mean(scores):.3f} | {iqm(scores):.3f} |", flush=True)
     env.close()
 
 
