@@ -349,6 +349,24 @@ def findings(groups: figures.Groups) -> list[str]:
     return out + reward_mode_findings(groups)
 
 
+def naming_notes(runs: list[RunData]) -> list[str]:
+    """What the agents' names leave out: per setting, algorithm and preset, the usual value of each
+    field that varies among its runs (``RunData.usual``), so a name without a field is not read as
+    PEARL's default where the usual value is another."""
+    usual: dict[tuple[str, str, str], dict] = {}
+    for run in runs:
+        if run.usual:
+            usual.setdefault((run.setting, run.agent, run.preset), {}).update(run.usual)
+    if not usual:
+        return []
+    parts = [f"{setting}, {name} at preset {preset}: " + ", ".join(f"{k}={v}" for k, v in sorted(values.items()))
+             for (setting, name, preset), values in sorted(usual.items())]
+    return ["An agent's name lists the config fields where it differs from the other runs of its algorithm, "
+            "setting and preset; a field at its usual value is left out of the name. The usual value is the "
+            "one PEARL (oyster) ran with for a field added by mtbench later, otherwise the one most of those "
+            "runs share. Left out where they have it: " + "; ".join(parts) + "."]
+
+
 def reward_mode_findings(groups: figures.Groups) -> list[str]:
     """One agent on one env under two reward modes: oracle-normalised scores compared, overall and by type.
 
@@ -460,6 +478,7 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                          "IQM and mean across seeds × test tasks with 95% stratified-bootstrap intervals "
                          "(rliable's method). A setting is an environment id with its reward mode.")]
     blocks += [Block("p", text) for text in learned_notes(groups)]
+    blocks += [Block("p", text) for text in naming_notes(runs)]
     table, gap_text = yardstick(groups)
     if table is not None:
         blocks += [Block("h2", "Against the upper bound: the inference gap"),

@@ -56,6 +56,7 @@ class RunData:
     references: dict | None = None
     notes: list[str] = field(default_factory=list)
     variant: str = ""  # the config fields that tell this run's agent from others of its algorithm and setting
+    usual: dict = field(default_factory=dict)  # the values of its group's varying fields that ``variant`` leaves out
     learned: dict | None = None  # the setting's learned-reference entry (references.py), where it has no oracle
     episodes: list[dict] = field(default_factory=list)  # episodes.jsonl's lines (mtbench.episodes); [] without it
     filmstrips: list[Filmstrip] = field(default_factory=list)  # mtbench render's, from render/render.json
@@ -71,12 +72,14 @@ class RunData:
         return str(self.config.get("reward_mode", "original"))
 
     @property
+    def agent(self) -> str:
+        """The algorithm as the report names it, before its variant fields."""
+        return AGENT_NAMES.get(self.algo, self.algo) + (" (no z)" if self.config.get("latent") is False else "")
+
+    @property
     def label(self) -> str:
         """The agent as the report names it: the algorithm and the variant fields that change what it is."""
-        label = AGENT_NAMES.get(self.algo, self.algo)
-        if self.config.get("latent") is False:
-            label += " (no z)"
-        return f"{label} {self.variant}" if self.variant else label
+        return f"{self.agent} {self.variant}" if self.variant else self.agent
 
     @property
     def setting(self) -> str:
@@ -414,6 +417,12 @@ def _name_variants(runs: list[RunData]) -> None:
     the tasks (``RunData.tasks``): runs that scored other test tasks, or trained on other tasks, or
     one a diagnostic and one not, are different agents: those off the usual tasks are named
     ``evaluated=test 1``, ``trained=test 1``, ``(diagnostic)``.
+
+    A name leaves out a field at its usual value (``RunData.usual``, which the report states): the
+    value PEARL ran with for a field added later (``RAN_WITH``: oyster's, the faithful default),
+    otherwise the value most of the group's runs share; a field with no such value (a tie) is named
+    on every run. Two configs that differ still get different names: each differing field is named
+    on at least one of them.
     """
     by_key: dict[tuple, list[RunData]] = {}
     for run in runs:
@@ -431,15 +440,34 @@ def _name_variants(runs: list[RunData]) -> None:
             task_keys = sorted({k for r in same for k in r.tasks})
             varying_tasks = [k for k in task_keys if len({r.tasks[k] for r in same if k in r.tasks}) > 1
                              or (k == "diagnostic" and any(k not in r.tasks for r in same))]
+            usual = {k: _usual_value(k, [configs[id(r)].get(k) for r in same]) for k in varying}
+            usual = {k: v for k, v in usual.items() if v is not _NO_USUAL  # and some run has it
+                     and any(repr(configs[id(r)].get(k)) == repr(v) for r in same)}
             for run in same:
                 named = [f"[{preset}]"] if len(presets) > 1 else []
-                named += [f"{k}={configs[id(run)].get(k)}" for k in varying]
+                named += [f"{k}={configs[id(run)].get(k)}" for k in varying
+                          if k not in usual or repr(configs[id(run)].get(k)) != repr(usual[k])]
+                run.usual = usual
                 for k in varying_tasks:
                     if k == "diagnostic" and k in run.tasks:
                         named.append("(diagnostic)")
                     elif k != "diagnostic" and k in run.tasks and run.tasks[k] != _usual(same, k):
                         named.append(f"{k}={run.tasks[k]}")
                 run.variant = " ".join(named)
+
+
+_NO_USUAL = object()
+
+
+def _usual_value(key: str, values: list):
+    """The value a name leaves ``key`` out at: RAN_WITH's, else the one most values share; _NO_USUAL on a tie."""
+    if key in RAN_WITH:
+        return RAN_WITH[key]
+    counts: dict[str, list] = {}
+    for value in values:
+        counts.setdefault(repr(value), []).append(value)
+    ranked = sorted(counts.values(), key=len, reverse=True)
+    return ranked[0][0] if len(ranked) == 1 or len(ranked[0]) > len(ranked[1]) else _NO_USUAL
 
 
 def _usual(runs: list[RunData], key: str) -> str:

@@ -125,7 +125,30 @@ def test_runs_of_different_configs_are_different_agents(tmp_path):
     write_run(root, "b", config={"kl_lambda": 1.0})
     write_run(root, "c", seed=1, config={"kl_lambda": 1.0})
     labels = sorted({r.label for r in load_runs([root])})
-    assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+    assert labels == ["pearl", "pearl kl_lambda=0.1"]  # 1.0, which most runs share, is left out of the name
+
+
+def test_a_name_leaves_out_only_usual_values_and_the_report_says_which(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "base-s0", config={"kl_lambda": 1.0, "net_size": 128})
+    write_run(root, "base-s1", seed=1, config={"kl_lambda": 1.0, "net_size": 128})
+    write_run(root, "kl", config={"kl_lambda": 0.1, "net_size": 128})
+    write_run(root, "wide", config={"kl_lambda": 1.0, "net_size": 256, "prior_actions": "uniform"})
+    write_run(root, "both", config={"kl_lambda": 0.1, "net_size": 256})
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels == {"base-s0": "pearl", "base-s1": "pearl", "kl": "pearl kl_lambda=0.1",
+                      "wide": "pearl net_size=256 prior_actions=uniform", "both": "pearl kl_lambda=0.1 net_size=256"}
+    text = make_report([root], tmp_path / "out").read_text()
+    assert ("Left out where they have it: WheelDirGoal-v0 [balanced], pearl at preset fast: "
+            "kl_lambda=1.0, net_size=128, prior_actions=policy.") in text
+
+
+def test_a_field_with_no_usual_value_is_named_on_every_run(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "a", config={"kl_lambda": 0.1})
+    write_run(root, "b", seed=1, config={"kl_lambda": 1.0})
+    assert sorted(r.label for r in load_runs([root])) == ["pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+    assert "Left out where they have it" not in make_report([root], tmp_path / "out").read_text()
 
 
 def test_runs_of_different_presets_are_named_by_the_preset_then_by_what_differs_within_it(tmp_path):
@@ -145,7 +168,7 @@ def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):
     write_run(root, "new", seed=1, config={"num_eval_tasks": 0})
     write_run(root, "other", seed=2, config={"num_eval_tasks": 0, "kl_lambda": 1.0})
     labels = sorted(r.label for r in load_runs([root]))
-    assert labels == ["pearl kl_lambda=0.1", "pearl kl_lambda=0.1", "pearl kl_lambda=1.0"]
+    assert labels == ["pearl", "pearl", "pearl kl_lambda=1.0"]
 
 
 def test_runs_on_other_tasks_are_other_agents_never_pooled_nor_compared(tmp_path):
@@ -253,20 +276,14 @@ def test_reward_modes_of_one_agent_are_compared_on_normalised_scores(tmp_path):
 LATER_FIELDS = {
     "prior_actions": ({"explore": {"prior_actions": "uniform", "prior_action_hold": 25},
                        "default": {"prior_actions": "policy", "prior_action_hold": 1}},
-                      {"old": "pearl prior_action_hold=1 prior_actions=policy",
-                       "default": "pearl prior_action_hold=1 prior_actions=policy",
-                       "explore": "pearl prior_action_hold=25 prior_actions=uniform"}),
+                      {"old": "pearl", "default": "pearl", "explore": "pearl prior_action_hold=25 prior_actions=uniform"}),
     "encoder": ({"pooled": {"encoder": "pooled", "num_train_tasks": 0},
                  "more": {"encoder": "product", "num_train_tasks": 1000}},
-                {"old": "pearl encoder=product num_train_tasks=0",
-                 "pooled": "pearl encoder=pooled num_train_tasks=0",
-                 "more": "pearl encoder=product num_train_tasks=1000"}),
+                {"old": "pearl", "pooled": "pearl encoder=pooled", "more": "pearl num_train_tasks=1000"}),
     "relabel_tasks": ({"relabelled": {"relabel_tasks": 4}, "default": {"relabel_tasks": 0}},
-                      {"old": "pearl relabel_tasks=0", "default": "pearl relabel_tasks=0",
-                       "relabelled": "pearl relabel_tasks=4"}),
+                      {"old": "pearl", "default": "pearl", "relabelled": "pearl relabel_tasks=4"}),
     "encoder_gradient": ({"belief": {"encoder_gradient": "supervision"}, "default": {"encoder_gradient": "critic"}},
-                         {"old": "pearl encoder_gradient=critic", "default": "pearl encoder_gradient=critic",
-                          "belief": "pearl encoder_gradient=supervision"}),
+                         {"old": "pearl", "default": "pearl", "belief": "pearl encoder_gradient=supervision"}),
 }
 
 
