@@ -38,3 +38,20 @@ def test_terms_are_the_losses_of_pearls_own_update():
     assert values["kl_lambda × KL"] == pytest.approx(cfg.kl_lambda * stats["loss_kl"].item(), rel=1e-5)
     assert values["weight × supervision"] == pytest.approx(supervision, rel=1e-5)
     assert supervision > 0
+
+
+def test_with_a_belief_encoder_the_bellman_term_does_not_reach_the_encoder():
+    env_id = "mtbench/WheelGoal-v0"
+    cfg = pearl.make_config(env_id, "smoke", {"precision": "fp32", "task_supervision_weight": "10",
+                                              "encoder_gradient": "supervision"})
+    algo = pearl.PEARL(env_id, cfg, seed=0)
+    try:
+        algo.iteration(0)
+        terms = encoder_gradients.terms(algo, algo.step_inputs([0, 1]))
+    finally:
+        algo.close()
+    params = list(algo.agent.encoder.parameters())
+    bellman = torch.autograd.grad(terms["bellman"], params, retain_graph=True, allow_unused=True)
+    supervision = torch.autograd.grad(terms["weight × supervision"], params, allow_unused=True)
+    assert all(g is None for g in bellman)
+    assert any(g is not None and g.abs().sum() > 0 for g in supervision)

@@ -41,6 +41,8 @@ def terms(algo, inputs: dict) -> dict[str, torch.Tensor]:
     mu, var = agent.encode(rows)
     z = sample_z(mu, var, algo.torch_gen)
     z_rows = z.repeat_interleave(b, dim=0)
+    if cfg.encoder_gradient == "supervision":  # as the update: the Bellman loss stops at z
+        z_rows = z_rows.detach()
     q_pred = agent.q(flat["obs"], flat["actions"], z_rows)
     with torch.no_grad():
         target_v = agent.target_v(flat["next_obs"], z_rows)
