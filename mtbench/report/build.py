@@ -179,8 +179,25 @@ def inference_gap(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | 
     return bootstrap_difference_ci(x, y, iqm)
 
 
-def _budget(runs: list[RunData]) -> tuple[tuple[str, ...], tuple[int, ...]]:
-    return tuple(sorted({r.preset for r in runs})), tuple(sorted({int(r.column("grad_steps")[-1]) for r in runs}))
+def _budget(runs: list[RunData]) -> tuple[int, ...]:
+    """The gradient steps the runs ended at (one value where they all ran the same budget): what the yardstick
+    pairs on. A preset's name is not the budget: ``fast`` resumed to 360 iterations is ``long``."""
+    return tuple(sorted({int(r.column("grad_steps")[-1]) for r in runs}))
+
+
+def _steps(budget: tuple[int, ...]) -> str:
+    return "/".join(f"{g:,}" for g in budget)
+
+
+def _pairs(by_label: dict[str, list[RunData]], bounds: list[str], others: list[str]) -> dict[str, list[str]]:
+    """Each upper bound's agents: those at its budget; an agent with no upper bound at its budget is paired with
+    every upper bound (its rows and findings say the budgets differ), so that every agent has a row."""
+    pairs = {ub: [] for ub in bounds}
+    for agent in others:
+        same = [ub for ub in bounds if _budget(by_label[ub]) == _budget(by_label[agent])]
+        for ub in same or bounds:
+            pairs[ub].append(agent)
+    return pairs
 
 
 def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunData], runs: list[RunData],
@@ -205,11 +222,11 @@ def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunDa
         return text + (f": being told the task {'raises' if lo > 0 else 'lowers'} the return at this budget, but "
                        "without an oracle or a learned reference there is no saying whether the upper bound solves "
                        "the task, so the gap is not read as the cost of inference.")
-    (ub_presets, ub_grad), (presets, grad) = _budget(ub), _budget(runs)
-    if (ub_presets, ub_grad) != (presets, grad):
-        return text + (f": but the budgets differ (the upper bound {'/'.join(ub_presets)}, {'/'.join(map(str, ub_grad))} "
-                       f"gradient steps; {agent} {'/'.join(presets)}, {'/'.join(map(str, grad))}), so the gap mixes "
-                       "task inference with budget.")
+    ub_grad, grad = _budget(ub), _budget(runs)
+    if ub_grad != grad:
+        return text + (f": but the budgets differ (the upper bound {'/'.join(map(str, ub_grad))} gradient steps, "
+                       f"{agent} {'/'.join(map(str, grad))}; no upper bound ran at {agent}'s), so the gap mixes task "
+                       "inference with budget.")
     what = "these tasks" if task_type is None else "this type"
     if none:
         below = f"; the upper bound itself is below {SOLVED}, so the budget is too small for {what}" if u < SOLVED else ""
@@ -229,41 +246,48 @@ def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunDa
 
 
 def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
-    """The upper bound against each other agent, per setting with known-task runs and per test task type:
-    both IQMs and the inference gap with intervals; and the findings in words. (None, []) without such runs."""
+    """The upper bound against each other agent at the same budget (gradient steps; :func:`_pairs`), per setting
+    with known-task runs and per test task type: both IQMs and the inference gap with intervals; and the findings
+    in words. (None, []) without such runs."""
     rows, text = [], []
     for setting, by_label in groups.items():
         bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
         others = [label for label, runs in by_label.items() if not runs[0].is_upper_bound]
+        pairs = _pairs(by_label, bounds, others)
         for ub_label in bounds:
             ub = by_label[ub_label]
             named = f"{ub_label}: " if len(bounds) > 1 else ""
             types = ub[0].types()
             for task_type in [None, *types] if len(types) > 1 else [None]:
-                if not others:
+                if not pairs[ub_label]:
                     x, scale = score_matrix(ub, task_type)
                     rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm),
-                                 "(no other agent)", f"{len(ub)} / -", "", ""))
+                                 "(no other agent at this budget)" if others else "(no other agent)",
+                                 f"{len(ub)} / -", f"{_steps(_budget(ub))} / -", "", ""))
                     continue
-                for agent in others:
+                for agent in pairs[ub_label]:
+                    steps = f"{_steps(_budget(ub))} / {_steps(_budget(by_label[agent]))}"
                     if not same_tasks(ub, by_label[agent]):
                         if task_type is None:
                             x, scale = score_matrix(ub, None)
                             rows.append((setting, "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
-                                         f"{len(ub)} / {len(by_label[agent])}", "", "not compared: other test tasks"))
+                                         f"{len(ub)} / {len(by_label[agent])}", steps, "",
+                                         "not compared: other test tasks"))
                             text.append(_not_compared(setting, ub_label, ub, agent, by_label[agent]))
                         continue
                     x, y, scale = _pair_scores(ub, by_label[agent], task_type)
                     gap = inference_gap(x, y)
                     gap_cell = (f"{iqm(x) - iqm(y):.3f} (one seed: no interval)" if gap is None
                                 else f"{gap[0]:.3f} [{gap[1]:.3f}, {gap[2]:.3f}]")
+                    if _budget(ub) != _budget(by_label[agent]):
+                        gap_cell += " (budgets differ)"
                     rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
-                                 f"{len(ub)} / {len(by_label[agent])}", _ci(y, iqm), gap_cell))
+                                 f"{len(ub)} / {len(by_label[agent])}", steps, _ci(y, iqm), gap_cell))
                     text.append(_gap_finding(setting, task_type, agent, ub, by_label[agent], x, y, scale))
     if not rows:
         return None, []
     header = ("setting", "task type", "normalised", "upper bound IQM [95% CI]", "agent", "seeds (bound / agent)",
-              "agent IQM [95% CI]", "inference gap = bound − agent [95% CI]")
+              "gradient steps (bound / agent)", "agent IQM [95% CI]", "inference gap = bound − agent [95% CI]")
     return Block("table", header=header, rows=tuple(rows)), text
 
 

@@ -49,14 +49,14 @@ def test_yardstick_is_the_first_table_with_a_row_per_type_and_agent(with_bound, 
     rows = _table(text, first_table)
     assert [(r[0], r[1], r[4]) for r in rows] == [(SETTING, t, a) for t in ("all", "dir", "goal")
                                                   for a in ("modular-pearl", "pearl")]
-    assert all(r[2] == "oracle" and r[5] == "3 / 3" for r in rows)
+    assert all(r[2] == "oracle" and r[5] == "3 / 3" and r[6] == "2,000 / 2,000" for r in rows)
     # The gap cell is bootstrap_difference_ci of the same score matrices the final table uses.
     by_label = group(load_runs([with_bound]))[SETTING]
     x, _ = score_matrix(by_label[UB], "goal")
     y, _ = score_matrix(by_label["pearl"], "goal")
     d, lo, hi = bootstrap_difference_ci(x, y)
     goal_pearl = next(r for r in rows if r[1] == "goal" and r[4] == "pearl")
-    assert goal_pearl[7] == f"{d:.3f} [{lo:.3f}, {hi:.3f}]" and lo <= d <= hi and d == pytest.approx(0.85, abs=0.02)
+    assert goal_pearl[8] == f"{d:.3f} [{lo:.3f}, {hi:.3f}]" and lo <= d <= hi and d == pytest.approx(0.85, abs=0.02)
 
 
 def test_gap_findings_follow_the_numbers(with_bound):
@@ -78,7 +78,7 @@ def test_an_upper_bound_below_0_8_splits_the_shortfall_into_budget_and_inference
                                   for t in text)
     # 1 - agent = (1 - bound) + gap, with the numbers of the row.
     for row, line in zip(table.rows, text):
-        u, a, g = (float(cell.split()[0]) for cell in (row[3], row[6], row[7]))
+        u, a, g = (float(cell.split()[0]) for cell in (row[3], row[7], row[8]))
         found = re.search(r"shortfall from the oracle \((-?[\d.]+)\), (-?[\d.]+) is budget and control .* and "
                           r"(-?[\d.]+) is the cost of inferring", line)
         assert found, line
@@ -93,7 +93,7 @@ def test_one_seed_gives_no_interval_and_no_claim(tmp_path):
     for seed in range(2):
         write_run(root, f"pearl-s{seed}", seed=seed, level=0.2)
     table, text = yardstick(group(load_runs([root])))
-    assert all(row[7].endswith("(one seed: no interval)") for row in table.rows)
+    assert all(row[8].endswith("(one seed: no interval)") for row in table.rows)
     assert all("the upper bound has one seed, so there is no interval and no claim about a gap" in t for t in text)
     write_run(tmp_path / "one", "kt-s0", algo="known-task-sac", level=0.9)
     write_run(tmp_path / "one", "pearl-s0", seed=0, level=0.2)
@@ -106,8 +106,48 @@ def test_different_budgets_are_not_read_as_inference(tmp_path):
     for seed in range(2):
         write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=6)
         write_run(root, f"pearl-s{seed}", seed=seed, level=0.2)
-    _, text = yardstick(group(load_runs([root])))
+    table, text = yardstick(group(load_runs([root])))
     assert all("the budgets differ" in t and "shortfall" not in t for t in text)
+    assert all(row[6] == "3,000 / 2,000" and row[8].endswith("(budgets differ)") for row in table.rows)
+
+
+def test_an_agent_is_measured_against_the_upper_bound_at_its_own_budget(tmp_path):
+    """With bounds at two budgets, each agent's rows are against the bound at its budget only, and an agent at a
+    budget no bound ran is paired with every bound, its gap marked."""
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.5, config={"num_iterations": 4})
+        write_run(root, f"kt-long-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=6,
+                  config={"num_iterations": 6})
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.2, config={"num_iterations": 4})
+        write_run(root, f"pearl-long-s{seed}", seed=seed, level=0.6, iterations=6, config={"num_iterations": 6})
+    table, text = yardstick(group(load_runs([root])))
+    pairs = sorted((row[3].split(":")[0], row[4], row[6]) for row in table.rows if row[1] == "all")
+    assert pairs == [(f"{UB} num_iterations=4", "pearl num_iterations=4", "2,000 / 2,000"),
+                     (f"{UB} num_iterations=6", "pearl num_iterations=6", "3,000 / 3,000")]
+    assert len(table.rows) == 6  # two bounds, three task types, one agent each
+    assert not any("budgets differ" in t for t in text) and not any("budgets differ" in r[8] for r in table.rows)
+    for seed in range(2):
+        write_run(root, f"pearl-mid-s{seed}", seed=seed, level=0.4, iterations=5, config={"num_iterations": 5})
+    table, text = yardstick(group(load_runs([root])))
+    mid = [row for row in table.rows if row[4] == "pearl num_iterations=5"]
+    assert {row[6] for row in mid} == {"2,000 / 2,500", "3,000 / 2,500"}
+    assert all(row[8].endswith("(budgets differ)") for row in mid)
+    assert sum("the budgets differ" in t for t in text) == len(mid)
+
+
+def test_an_upper_bound_with_no_agent_at_its_budget_keeps_its_row(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.5, config={"num_iterations": 4})
+        write_run(root, f"kt-long-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=6,
+                  config={"num_iterations": 6})
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.2, config={"num_iterations": 4})
+    table, _ = yardstick(group(load_runs([root])))
+    alone = [row for row in table.rows if row[3].startswith(f"{UB} num_iterations=6")]
+    assert len(alone) == 3 and all(row[4] == "(no other agent at this budget)" and row[6] == "3,000 / -"
+                                   for row in alone)
+    np.testing.assert_allclose(float(alone[0][3].split(": ")[1].split()[0]), 0.9, atol=0.02)
 
 
 def test_no_yardstick_or_flat_note_without_known_task_runs(tmp_path):
