@@ -380,7 +380,7 @@ def naming_notes(runs: list[RunData]) -> list[str]:
     usual: dict[tuple[str, str, str], dict] = {}
     for run in runs:
         if run.usual:
-            usual.setdefault((run.setting, run.agent, run.preset), {}).update(run.usual)
+            usual.setdefault((run.setting, run.agent, run.presets or run.preset), {}).update(run.usual)
     if not usual:
         return []
     parts = [f"{setting}, {name} at preset {preset}: " + ", ".join(f"{k}={v}" for k, v in sorted(values.items()))

@@ -169,9 +169,8 @@ def build_entry(runs: list[RunData], date: str | None = None) -> dict:
     if len({r.label for r in runs}) > 1:
         raise ReportError(f"{where}: the known-task-sac runs differ in config ({sorted({r.label for r in runs})}); "
                           f"pass the seeds of one agent")
-    presets = sorted({r.preset for r in runs})
-    if len(presets) > 1:
-        raise ReportError(f"{where}: the runs mix presets {presets}; a reference is made at one budget")
+    # One label means one config (runs.py), so runs of two presets here share it: ``fast`` resumed to ``long``.
+    presets = "/".join(sorted({r.preset for r in runs}))
     seeds = [r.seed for r in runs]
     if len(set(seeds)) != len(seeds):
         raise ReportError(f"{where}: seeds repeat ({seeds}); pass each seed's run once")
@@ -199,7 +198,7 @@ def build_entry(runs: list[RunData], date: str | None = None) -> dict:
                             "learned_per_seed": per_seed}
     commits = sorted({run_commit(r) for r in runs})
     provenance = {"agent": UPPER_BOUND, "runs": sorted(r.path.name for r in runs), "commits": commits,
-                  "preset": presets[0], "seeds": sorted(seeds), "iteration": iterations[0],
+                  "preset": presets, "seeds": sorted(seeds), "iteration": iterations[0],
                   "max_path_length": lengths[0], "date": date or datetime.date.today().isoformat(),
                   "random_policy": RANDOM_POLICY}
     return {"types": types, "provenance": provenance}

@@ -57,6 +57,7 @@ class RunData:
     notes: list[str] = field(default_factory=list)
     variant: str = ""  # the config fields that tell this run's agent from others of its algorithm and setting
     usual: dict = field(default_factory=dict)  # the values of its group's varying fields that ``variant`` leaves out
+    presets: str = ""  # the presets its name was chosen among: its own, or "fast/long" where a run of each has its config
     learned: dict | None = None  # the setting's learned-reference entry (references.py), where it has no oracle
     episodes: list[dict] = field(default_factory=list)  # episodes.jsonl's lines (mtbench.episodes); [] without it
     filmstrips: list[Filmstrip] = field(default_factory=list)  # mtbench render's, from render/render.json
@@ -429,10 +430,12 @@ def _name_variants(runs: list[RunData]) -> None:
         by_key.setdefault((run.setting, run.algo, run.config.get("latent")), []).append(run)
     for group in by_key.values():
         # Runs of different presets are named by the preset, then by what differs among runs of one
-        # preset (a demo run beside fast reference runs is "[demo]", not a dozen fields).
-        presets = {r.preset for r in group}
-        for preset in sorted(presets):
-            same = [r for r in group if r.preset == preset]
+        # preset (a demo run beside fast reference runs is "[demo]", not a dozen fields). A preset is a name
+        # for a config, not part of the agent: presets whose runs share a config (``fast`` resumed to 360
+        # iterations beside ``long``) are named as one, so that those runs are seeds of one agent.
+        partitions = _preset_partitions(group)
+        for preset in sorted(partitions):
+            same = [r for r in group if r.preset in partitions[preset]]
             fields = sorted({k for r in same for k in r.config} - NOT_VARIANT)
             configs = {id(r): {**{k: v for k, v in RAN_WITH.items() if k in fields}, **r.config} for r in same}
             varying = [k for k in fields if len({repr(configs[id(r)][k]) for r in same if k in configs[id(r)]}) > 1]
@@ -444,7 +447,8 @@ def _name_variants(runs: list[RunData]) -> None:
             usual = {k: v for k, v in usual.items() if v is not _NO_USUAL  # and some run has it
                      and any(repr(configs[id(r)].get(k)) == repr(v) for r in same)}
             for run in same:
-                named = [f"[{preset}]"] if len(presets) > 1 else []
+                named = [f"[{preset}]"] if len(partitions) > 1 else []
+                run.presets = preset
                 named += [f"{k}={configs[id(run)].get(k)}" for k in varying
                           if k not in usual or repr(configs[id(run)].get(k)) != repr(usual[k])]
                 run.usual = usual
@@ -454,6 +458,34 @@ def _name_variants(runs: list[RunData]) -> None:
                     elif k != "diagnostic" and k in run.tasks and run.tasks[k] != _usual(same, k):
                         named.append(f"{k}={run.tasks[k]}")
                 run.variant = " ".join(named)
+
+
+def _identity(run: RunData, fields: set[str]) -> str:
+    """What makes ``run`` the agent it is over ``fields``: its config there (RAN_WITH's value where it lacks a
+    field added later) and its tasks."""
+    config = {k: run.config.get(k, RAN_WITH.get(k)) for k in sorted(fields - NOT_VARIANT)}
+    return repr((config, sorted(run.tasks.items())))
+
+
+def _preset_partitions(group: list[RunData]) -> dict[str, set[str]]:
+    """The group's presets, joined where a run of one and a run of another have the same config and tasks:
+    {"fast/long": {"fast", "long"}, "demo": {"demo"}}."""
+    parent = {r.preset: r.preset for r in group}
+
+    def root(p):
+        while parent[p] != p:
+            p = parent[p]
+        return p
+
+    for i, a in enumerate(group):
+        for b in group[i + 1:]:
+            if root(a.preset) != root(b.preset) and _identity(a, set(a.config) | set(b.config)) == _identity(
+                    b, set(a.config) | set(b.config)):
+                parent[root(b.preset)] = root(a.preset)
+    joined: dict[str, set[str]] = {}
+    for preset in parent:
+        joined.setdefault(root(preset), set()).add(preset)
+    return {"/".join(sorted(presets)): presets for presets in joined.values()}
 
 
 _NO_USUAL = object()

@@ -162,6 +162,20 @@ def test_runs_of_different_presets_are_named_by_the_preset_then_by_what_differs_
                       "fast-b": "pearl [fast] precision=fp32"}
 
 
+def test_runs_of_two_presets_with_one_config_are_seeds_of_one_agent(tmp_path):
+    """``fast`` resumed to ``long``'s iterations is ``long``: a preset names a config, it is not the agent."""
+    root = tmp_path / "runs"
+    write_run(root, "fast", config={"num_iterations": 60, "net_size": 128})
+    write_run(root, "fast-resumed", seed=1, config={"num_iterations": 360, "net_size": 128})
+    write_run(root, "long", seed=2, preset="long", config={"num_iterations": 360, "net_size": 128})
+    write_run(root, "demo", preset="demo", config={"num_iterations": 20, "net_size": 64})
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels == {"fast": "pearl [fast/long] num_iterations=60", "fast-resumed": "pearl [fast/long]",
+                      "long": "pearl [fast/long]", "demo": "pearl [demo]"}
+    text = make_report([root], tmp_path / "out").read_text()
+    assert "| pearl [fast/long] | all | 2 |" in text
+
+
 def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):
     root = tmp_path / "runs"
     write_run(root, "old", seed=0)
