@@ -111,15 +111,22 @@ def test_different_budgets_are_not_read_as_inference(tmp_path):
     assert all(row[6] == "3,000 / 2,000" and row[8].endswith("(budgets differ)") for row in table.rows)
 
 
-def test_an_agent_is_measured_against_the_upper_bound_at_its_own_budget(tmp_path):
-    """With bounds at two budgets, each agent's rows are against the bound at its budget only, and an agent at a
-    budget no bound ran is paired with every bound, its gap marked."""
+def _bounds_at_two_budgets(tmp_path):
+    """Two seeds of the upper bound at 4 iterations (0.5) and at 6 (0.9), and of PEARL at 4 (0.2)."""
     root = tmp_path / "runs"
     for seed in range(2):
         write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.5, config={"num_iterations": 4})
         write_run(root, f"kt-long-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=6,
                   config={"num_iterations": 6})
         write_run(root, f"pearl-s{seed}", seed=seed, level=0.2, config={"num_iterations": 4})
+    return root
+
+
+def test_an_agent_is_measured_against_the_upper_bound_at_its_own_budget(tmp_path):
+    """With bounds at two budgets, each agent's rows are against the bound at its budget only, and an agent at a
+    budget no bound ran is paired with every bound, its gap marked."""
+    root = _bounds_at_two_budgets(tmp_path)
+    for seed in range(2):
         write_run(root, f"pearl-long-s{seed}", seed=seed, level=0.6, iterations=6, config={"num_iterations": 6})
     table, text = yardstick(group(load_runs([root])))
     pairs = sorted((row[3].split(":")[0], row[4], row[6]) for row in table.rows if row[1] == "all")
@@ -137,13 +144,7 @@ def test_an_agent_is_measured_against_the_upper_bound_at_its_own_budget(tmp_path
 
 
 def test_an_upper_bound_with_no_agent_at_its_budget_keeps_its_row(tmp_path):
-    root = tmp_path / "runs"
-    for seed in range(2):
-        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.5, config={"num_iterations": 4})
-        write_run(root, f"kt-long-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=6,
-                  config={"num_iterations": 6})
-        write_run(root, f"pearl-s{seed}", seed=seed, level=0.2, config={"num_iterations": 4})
-    table, _ = yardstick(group(load_runs([root])))
+    table, _ = yardstick(group(load_runs([_bounds_at_two_budgets(tmp_path)])))
     alone = [row for row in table.rows if row[3].startswith(f"{UB} num_iterations=6")]
     assert len(alone) == 3 and all(row[4] == "(no other agent at this budget)" and row[6] == "3,000 / -"
                                    for row in alone)
