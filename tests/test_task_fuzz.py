@@ -209,6 +209,10 @@ def test_gym_make_with_any_keyword_arguments_makes_a_working_env_or_refuses_clea
     try:
         obs, info = env.reset(seed=0)
         _check_step(env, obs, info)
+    except gym.error.DependencyNotInstalled as error:
+        # render_mode="human": gymnasium wraps an rgb_array env in HumanRendering, whose first frame needs pygame
+        # (not a dependency of mtbench), and it says so
+        assert kwargs.get("render_mode") == "human" and "pygame" in str(error), error
     finally:
         env.close()
 
