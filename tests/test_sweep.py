@@ -7,11 +7,12 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
 from baselines import pearl, runner
-from mtbench.cli import main
+from mtbench.cli import main, registered_agents
 from mtbench.sweep import SweepError, load_spec, run_state, sweep
 
 TIME_COLUMNS = {"time_total_s", "time_collect_s", "time_train_s", "time_eval_s"}
@@ -199,3 +200,29 @@ def test_a_second_sweep_on_a_folder_in_use_refuses_and_every_run_is_trained_once
     for name in ("pearl-PointGoal-smoke-s0", "pearl-PointGoal-smoke-s1"):
         assert [int(r["iteration"]) for r in rows(out / name)] == [0, 1]
     assert sweep(path, out, progress=False)[0].status == "finished", "the lock went with the first sweep"
+
+
+SPECS = sorted((Path(__file__).parents[1] / "sweeps").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SPECS, ids=[p.stem for p in SPECS])
+def test_every_committed_spec_loads_with_the_registered_agents(path):
+    """A renamed config field or id fails here, not hours into a sweep on a GPU."""
+    assert load_spec(path, registered_agents())
+
+
+def test_the_yardstick_specs_are_the_comparison_at_the_long_budget():
+    """Issue 17's comparison: the bound, PEARL and Modular PEARL (no z on HalfCheetah), 3 seeds, at `long`."""
+    agents = registered_agents()
+    runs = [r for p in SPECS if p.stem.startswith("yardstick-long-") and p.stem != "yardstick-long-pearl-belief"
+            for r in load_spec(p, agents)]
+    cells = {(r.algo, r.env, r.overrides.get("reward_mode"), r.overrides.get("latent")) for r in runs}
+    wheel = [("mtbench/WheelDir-v0", None), ("mtbench/WheelGoal-v0", None), ("mtbench/WheelDirGoal-v0", "balanced")]
+    cheetah = "mtbench/HalfCheetahForwardBackward-v0"
+    assert cells == ({(a, env, mode, None) for a in ("known-task-sac", "pearl", "modular-pearl") for env, mode in wheel}
+                     | {("known-task-sac", cheetah, None, None), ("pearl", cheetah, None, None),
+                        ("modular-pearl", cheetah, None, "false")})
+    assert len(runs) == 3 * len(cells) and {r.seed for r in runs} == {0, 1, 2}
+    for r in runs:
+        cfg = agents[r.algo].make_config(r.env, r.preset, r.overrides)
+        assert (r.preset, cfg.num_iterations, cfg.num_train_steps_per_itr) == ("long", 360, 500), r.name
