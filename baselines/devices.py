@@ -21,6 +21,7 @@ and ``precision="bf16"`` autocasts as it did.
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 
 import numpy as np
@@ -60,6 +61,30 @@ def resolve_config(cfg) -> torch.device:
     if cfg.allow_tf32 and device.type != "cuda":
         raise ValueError(f"allow_tf32=True applies to CUDA matmuls only; this run's device is {device}")
     return device
+
+
+def machine(device: torch.device | None = None) -> dict:
+    """What the run's numbers and speed depend on beyond its config: the CPU's model name, its core
+    count (as this process sees them), whether it has native bfloat16 matmul (AMX or AVX-512 BF16;
+    without it torch emulates bf16, about 14 times slower than fp32 on the 2-core AVX2 machines), and
+    the GPU's name where ``device`` is a CUDA device. ``config.json``'s ``machines`` records it."""
+    model, flags = "", ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and not model:
+                    model = value.strip()
+                elif key.strip() == "flags" and not flags:
+                    flags = value
+    except OSError:  # not Linux: the platform's own name, bf16 support unknown
+        import platform
+        model = platform.processor() or platform.machine()
+    out = {"cpu": model or "unknown", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+           else os.cpu_count(), "fast_bf16": bool({"amx_bf16", "avx512_bf16"} & set(flags.split())) if flags else None}
+    if device is not None and device.type == "cuda":
+        out["gpu"] = torch.cuda.get_device_name(device)
+    return out
 
 
 def set_fp32_matmul(device: torch.device, allow_tf32: bool) -> None:

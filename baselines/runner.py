@@ -2,7 +2,7 @@
 
 A run folder holds (DESIGN.md "Runs"): ``config.json`` (algo, env, seed, preset, every config
 field, the tasks it trains and evaluates on (``tasks``: :func:`task_record`), package versions,
-the git commit), ``progress.csv`` (one row per iteration),
+the git commit, and the machine it ran on from each iteration: ``machines``, :func:`devices.machine`), ``progress.csv`` (one row per iteration),
 ``eval.jsonl`` (one line per evaluated task), ``references.json`` (the oracle and random returns
 of the test tasks that the normalised score uses), ``episodes.jsonl`` (the kept meta-test episodes
 of a few test tasks, and the oracle's on the same tasks: :mod:`mtbench.episodes`) and
@@ -386,6 +386,25 @@ def _record_device(run_dir: Path, cfg, start: int, used: str | None) -> None:
     _write_json(path, config)
 
 
+def _machine(used: str | None) -> dict:
+    return devices.machine(torch.device(used) if used else None)
+
+
+def _record_machine(run_dir: Path, start: int, used: str | None) -> None:
+    """Append to config.json's ``machines`` when a resumed run goes on on another machine than it last ran on
+    (another CPU model, core count or GPU). A run folder made before machines were recorded gets none."""
+    path = run_dir / "config.json"
+    config = json.loads(path.read_text())
+    if "machines" not in config:
+        return
+    now = _machine(used)
+    last = {k: v for k, v in config["machines"][-1].items() if k != "from_iteration"}
+    if last == now:
+        return
+    config["machines"] = config["machines"] + [{"from_iteration": start, **now}]
+    _write_json(path, config)
+
+
 def task_record(algo) -> dict[str, str]:
     """What config.json's ``tasks`` says: the tasks the run trains on and those each evaluation runs
     (``mtbench.task.describe_tasks``), so a run on other tasks than its config implies is told apart."""
@@ -435,6 +454,7 @@ def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: 
                   "config": dataclasses.asdict(cfg), "versions": _versions(), "git_commit": _git_commit()}
         if used is not None:
             config["devices"] = [{"from_iteration": 0, "asked": cfg.device, "used": used}]
+        config["machines"] = [{"from_iteration": 0, **_machine(used)}]
         _write_json(run_dir / "config.json", config)
     torch.manual_seed(seed)
     algo = algorithm_cls(env_id, cfg, seed)
@@ -457,6 +477,7 @@ def _train(algorithm_cls, cfg, *, env_id: str, seed: int, preset: str, run_dir: 
             start, elapsed = int(state["iteration"]) + 1, float(state["time_total_s"])
         if resume:
             _record_device(run_dir, cfg, start, used)
+            _record_machine(run_dir, start, used)
         run.truncate_to(start - 1, lambda it: keeps_episodes(cfg, it))
         if cfg.keep_episodes_per_type > 0 and not run.has_oracle_episodes():
             kept = episodes.kept_tasks(algo.eval_test_tasks, algo.dist.test_types, cfg.keep_episodes_per_type)

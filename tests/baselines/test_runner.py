@@ -352,6 +352,28 @@ def test_num_eval_tasks_evaluates_the_first_tasks_of_each_split():
         pearl.make_config("mtbench/PointDirGoal-v0", "smoke", {"num_eval_tasks": "-1"})
 
 
+def test_config_json_records_each_machine_a_run_ran_on(tmp_path, monkeypatch):
+    """The machine (CPU model, cores, native bf16, GPU) is part of what a run's numbers and speed depend
+    on: recorded at the start, and again from the iteration a resume on another machine goes on from."""
+    run = smoke(tmp_path / "run", iterations=2)
+    path = run / "config.json"
+    here = runner.devices.machine()
+    assert json.loads(path.read_text())["machines"] == [{"from_iteration": 0, **here}]
+    assert here["cpu"] and here["cores"] >= 1 and "gpu" not in here
+    pearl.plugin.resume(run, num_iterations=3)  # the same machine: nothing added
+    assert json.loads(path.read_text())["machines"] == [{"from_iteration": 0, **here}]
+    other = {"cpu": "Intel(R) Xeon(R) Platinum 8481C", "cores": 2, "fast_bf16": True}
+    monkeypatch.setattr(runner.devices, "machine", lambda device=None: other)
+    pearl.plugin.resume(run, num_iterations=5)
+    assert json.loads(path.read_text())["machines"] == [{"from_iteration": 0, **here}, {"from_iteration": 3, **other}]
+    config = json.loads(path.read_text())  # a folder from before machines were recorded stays without them
+    del config["machines"]
+    path.write_text(json.dumps(config))
+    pearl.plugin.resume(run, num_iterations=6)
+    assert "machines" not in json.loads(path.read_text())
+    assert [r["iteration"] for r in rows(run)] == ["0", "1", "2", "3", "4", "5"]
+
+
 def test_a_run_folder_without_the_device_field_resumes_on_the_cpu(tmp_path, monkeypatch):
     """A run made before ``device`` existed (config.json without it, nor ``devices``) ran on the CPU: it
     resumes, loads and evaluates with device "cpu", not the field's default "auto" (which on a GPU
