@@ -391,6 +391,37 @@ def naming_notes(runs: list[RunData]) -> list[str]:
             "runs share. Left out where they have it: " + "; ".join(parts) + "."]
 
 
+def repeated_seed_notes(groups: figures.Groups) -> list[str]:
+    """One paragraph per agent that holds a seed more than once (the same config run again on another
+    machine or commit): the report counts every run as a seed, and says so, since two runs of one seed
+    start from the same weights and draws and are not independent samples of the agent."""
+    out = []
+    for setting, by_label in groups.items():
+        for label, runs in sorted(by_label.items()):
+            by_seed: dict[int, list[RunData]] = {}
+            for run in runs:
+                by_seed.setdefault(run.seed, []).append(run)
+            repeated = {seed: rs for seed, rs in sorted(by_seed.items()) if len(rs) > 1}
+            if not repeated:
+                continue
+            parts = "; ".join(f"seed {seed}: " + ", ".join(f"{r.path.name} ({_provenance(r)})" for r in rs)
+                              for seed, rs in repeated.items())
+            out.append(f"{setting}, {label}: {len(runs)} runs of {len(by_seed)} distinct seeds ({parts}). Each run "
+                       f"counts as a seed in its intervals, but runs of one seed start from the same weights and "
+                       f"random draws and part only where the machine or the code changed the numbers, so they are "
+                       f"not independent: its intervals are narrower than {len(by_seed)} seeds would give.")
+    return out
+
+
+def _provenance(run: RunData) -> str:
+    """Where a run ran, as far as its config.json says: the commit and, once recorded, the machine's CPU."""
+    commit = run_commit(run)
+    text = f"commit {commit[:7]}" if commit != "unknown" else "commit unknown"
+    if run.machines:
+        text += ", " + " then ".join(str(m.get("gpu") or m.get("cpu", "machine unknown")) for m in run.machines)
+    return text
+
+
 def reward_mode_findings(groups: figures.Groups) -> list[str]:
     """One agent on one env under two reward modes: oracle-normalised scores compared, overall and by type.
 
@@ -503,6 +534,7 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                          "(rliable's method). A setting is an environment id with its reward mode.")]
     blocks += [Block("p", text) for text in learned_notes(groups)]
     blocks += [Block("p", text) for text in naming_notes(runs)]
+    blocks += [Block("p", text) for text in repeated_seed_notes(groups)]
     table, gap_text = yardstick(groups)
     if table is not None:
         blocks += [Block("h2", "Against the upper bound: the inference gap"),

@@ -62,6 +62,7 @@ class RunData:
     episodes: list[dict] = field(default_factory=list)  # episodes.jsonl's lines (mtbench.episodes); [] without it
     filmstrips: list[Filmstrip] = field(default_factory=list)  # mtbench render's, from render/render.json
     tasks: dict[str, str] = field(default_factory=dict)  # what tells its tasks apart (:func:`task_fields`)
+    machines: list[dict] = field(default_factory=list)  # config.json's ``machines`` (baselines' runner); [] before it
 
     @property
     def is_upper_bound(self) -> bool:
@@ -304,7 +305,17 @@ def load_run(path: str | Path) -> RunData:
     references = _read_references(path / "references.json", evals)
     return RunData(path, config["algo"], config["env"], config["seed"], config["preset"],
                    dict(config["config"]), progress, evals, references, notes, episodes=_read_episodes(path, notes),
-                   filmstrips=_read_filmstrips(path, notes), tasks=task_fields(config, evals))
+                   filmstrips=_read_filmstrips(path, notes), tasks=task_fields(config, evals),
+                   machines=_machines(config, notes))
+
+
+def _machines(config: dict, notes: list[str]) -> list[dict]:
+    """config.json's ``machines``, where it is the list of dicts the runner writes; a note where it is not."""
+    machines = config.get("machines", [])
+    if not isinstance(machines, list) or not all(isinstance(m, dict) for m in machines):
+        notes.append(f"config.json: 'machines' is not a list of machine records ({machines!r:.80}); left out")
+        return []
+    return machines
 
 
 def task_fields(config: dict, evals: list[dict]) -> dict[str, str]:

@@ -215,6 +215,29 @@ def test_runs_on_different_devices_are_seeds_of_one_agent(tmp_path):
     assert sorted(r.label for r in load_runs([root])) == ["pearl"] * 3
 
 
+def test_a_seed_run_twice_is_counted_and_the_report_says_its_runs_are_not_independent(tmp_path):
+    root = tmp_path / "runs"
+    machine = {"from_iteration": 0, "cpu": "AMD EPYC", "cores": 2, "fast_bf16": False}
+    write_run(root, "amd-s0", seed=0, top={"machines": [machine]})
+    write_run(root, "amx-s0", seed=0, top={"machines": [{**machine, "cpu": "Intel Xeon", "fast_bf16": True}]})
+    write_run(root, "old-s1", seed=1)  # made before machines were recorded
+    write_run(root, "bad-s2", seed=2, top={"machines": "AMD"})
+    with pytest.warns(SkippedRun, match="'machines' is not a list of machine records"):
+        runs = load_runs([root])
+    assert {r.path.name: r.label for r in runs} == dict.fromkeys(["amd-s0", "amx-s0", "old-s1", "bad-s2"], "pearl")
+    bad = next(r for r in runs if r.path.name == "bad-s2")
+    assert bad.machines == [] and any("'machines' is not a list of machine records" in n for n in bad.notes)
+    with pytest.warns(SkippedRun):
+        text = make_report([root], tmp_path / "out").read_text()
+    assert ("WheelDirGoal-v0 [balanced], pearl: 4 runs of 3 distinct seeds (seed 0: amd-s0 (commit abc, AMD EPYC), "
+            "amx-s0 (commit abc, Intel Xeon)). Each run counts as a seed in its intervals") in text
+    assert "narrower than 3 seeds would give" in text
+    distinct = tmp_path / "distinct"
+    for seed in range(2):
+        write_run(distinct, f"s{seed}", seed=seed)
+    assert "distinct seeds" not in make_report([distinct], tmp_path / "out2").read_text()
+
+
 def test_truncated_and_corrupt_runs_are_skipped_with_a_warning_naming_them(runs, tmp_path):
     (runs / "pearl-s1" / "config.json").write_text("{")
     (runs / "pearl-s2" / "progress.csv").unlink()
