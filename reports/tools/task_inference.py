@@ -32,6 +32,14 @@ on replay contexts of 80% of the 'goal' train tasks, scored on the other 20% aga
 guess. If least squares finds the goal and this does not, the goal is in the contexts only as a
 signal a network does not pick up from so few tasks (e.g. a reward gradient across a few cm).
 
+For a family of several types (Wheel-Dir-Goal), each kind of context also gets the type read-out:
+the leave-one-out accuracy of the task's type predicted from the posterior mean (least squares onto
+the type one-hot, then the largest entry; chance is the largest type's share), and a second table
+splits the rows by type: each type's normalised return and the R² of its own parameter block from
+the posterior mean over that type's tasks alone. A low type accuracy says the posterior does not
+tell the types apart; a high one with a low within-type R² says it does and cannot place the task
+inside a type.
+
 Reading it: if ``replay context`` scores high where ``online`` does not, training and meta-test
 contexts differ (exploration data, context size); if R² is high but the return low, z knows the
 task and the policy cannot use it; if R² is low everywhere, the encoder does not infer the task.
@@ -128,6 +136,36 @@ def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
         keep = np.arange(len(x)) != i
         pred[i] = phi[i] @ np.linalg.lstsq(phi[keep], y[keep], rcond=None)[0]
     return float(1.0 - ((y - pred) ** 2).sum() / ((y - y.mean(0)) ** 2).sum())
+
+
+def type_accuracy(x: np.ndarray, labels: np.ndarray) -> float:
+    """Leave-one-out accuracy of integer ``labels`` predicted from x: least squares from [1, x] onto the
+    labels' one-hot, the largest entry taken."""
+    onehot = np.eye(int(labels.max()) + 1)[labels]
+    phi = np.concatenate([np.ones((len(x), 1)), x], axis=1)
+    hits = 0
+    for i in range(len(x)):
+        keep = np.arange(len(x)) != i
+        hits += int(np.argmax(phi[i] @ np.linalg.lstsq(phi[keep], onehot[keep], rcond=None)[0]) == labels[i])
+    return hits / len(x)
+
+
+def by_type(dist, tasks, returns: list[float], refs: list[dict], mu: torch.Tensor | None) -> list[tuple]:
+    """Per type of ``tasks``: (type, number of tasks, normalised return, R² of the type's own parameter
+    block from ``mu`` over its tasks alone, or None without a posterior). The block is the parameter
+    features that vary over the type's tasks (the other types' blocks are zero there)."""
+    out = []
+    for name in dist.types:
+        rows = [i for i, t in enumerate(tasks) if t.type == name]
+        if not rows:
+            continue
+        r2 = None
+        features = np.stack([dist.task_features(tasks[i])[len(dist.types):] for i in rows])
+        block = features[:, features.std(0) > 0]
+        if mu is not None and block.shape[1] and len(rows) > 2:
+            r2 = loo_r2(mu.numpy()[rows], block)
+        out.append((name, len(rows), normalise([returns[i] for i in rows], [refs[i] for i in rows]), r2))
+    return out
 
 
 def goal_from_context(next_xy: np.ndarray, rewards: np.ndarray, iterations: int = 50) -> np.ndarray:
@@ -229,8 +267,11 @@ def main() -> None:
     n_types = len(algo.dist.types)
     print(f"{args.run_dir}: {config['algo']} on {config['env']} ({cfg.reward_mode}), iteration {iteration}, "
           f"context size in training {cfg.embedding_batch_size}")
-    print("| split | z from | normalised return | mean posterior variance | R² of the task parameters from mu |")
-    print("| --- | --- | --- | --- | --- |")
+    several = n_types > 1
+    print("| split | z from | normalised return | mean posterior variance | R² of the task parameters from mu |"
+          + (" type read-out from mu (LOO accuracy) |" if several else ""))
+    print("| --- | --- | --- | --- | --- |" + (" --- |" if several else ""))
+    typed = []
     try:
         for split, tasks in (("test", algo.eval_test_tasks), ("train", algo.eval_train_tasks)):
             refs = runner.reference_returns(config["env"], cfg.reward_mode, tasks, cfg.max_path_length)["tasks"]
@@ -251,9 +292,19 @@ def main() -> None:
                 mu_r, var_r = posterior(algo, [{k: v[i] for k, v in replay.items()} for i in range(len(tasks))])
                 rows.append(("replay context", [e["return"] for e in episodes(algo, tasks, sample_z(mu_r, var_r, algo.torch_gen),
                                                                               args.seed + 100)], mu_r, var_r))
+            labels = np.array([algo.dist.types.index(t.type) for t in tasks])
             for name, returns, m, v in rows:
                 info = ("", "") if m is None else (f"{float(v.mean()):.4f}", f"{loo_r2(m.numpy(), params):.2f}")
-                print(f"| {split} | {name} | {normalise(returns, refs):.3f} | {info[0]} | {info[1]} |")
+                accuracy = "" if m is None else f"{type_accuracy(m.numpy(), labels):.2f}"
+                print(f"| {split} | {name} | {normalise(returns, refs):.3f} | {info[0]} | {info[1]} |"
+                      + (f" {accuracy} |" if several else ""))
+                typed += [(split, name, *row) for row in by_type(algo.dist, tasks, returns, refs, m)]
+        if several:
+            print("\nBy type (R² of the type's own parameter block from mu, over that type's tasks alone):\n")
+            print("| split | z from | type | tasks | normalised return | R² of its parameters from mu |")
+            print("| --- | --- | --- | --- | --- | --- |")
+            for split, name, kind, n, score, r2 in typed:
+                print(f"| {split} | {name} | {kind} | {n} | {score:.3f} | {'' if r2 is None else f'{r2:.2f}'} |")
         goal_report(algo, cfg, rng, args.supervised_steps)
     finally:
         algo.close()

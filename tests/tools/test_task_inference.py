@@ -56,3 +56,33 @@ def test_supervised_goal_error_learns_goals_from_informative_contexts():
     algo.agent.encoder, cfg.encoder = PooledContextEncoder(3, (32,) * 3, 4), "pooled"
     held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
     assert held_out < 0.5 * constant, (held_out, constant)
+
+
+def test_type_accuracy_reads_a_type_code_and_not_noise():
+    rng = np.random.default_rng(0)
+    labels = np.repeat([0, 1], 30)
+    coded = rng.normal(size=(60, 5)) * 0.3
+    coded[:, 2] += np.where(labels == 1, 1.0, -1.0)  # one latent dimension holds the type
+    assert task_inference.type_accuracy(coded, labels) > 0.95
+    assert task_inference.type_accuracy(rng.normal(size=(60, 5)), labels) < 0.75
+
+
+def test_by_type_splits_returns_and_scores_each_type_on_its_own_block():
+    from mtbench.tasks import wheel
+
+    dist = wheel.task_distribution(("dir", "goal"))  # Wheel-Dir-Goal's
+    tasks = list(dist.test_tasks)
+    kinds = sorted({t.type for t in tasks})
+    assert len(kinds) == 2
+    refs = [{"random": 0.0, "oracle": 10.0} for _ in tasks]
+    returns = [10.0 if t.type == "dir" else 0.0 for t in tasks]  # dir solved, goal at random
+    # A posterior that holds each goal's (x, y) and nothing of the directions.
+    mu = torch.tensor(np.stack([np.r_[t.params["goal"], 0.0, 0.0] if t.type == "goal" else
+                                np.r_[0.0, 0.0, np.random.default_rng(t.index).normal(size=2)] for t in tasks]),
+                      dtype=torch.float32)
+    rows = {kind: (n, score, r2) for kind, n, score, r2 in task_inference.by_type(dist, tasks, returns, refs, mu)}
+    assert set(rows) == {"dir", "goal"}
+    assert rows["dir"][0] + rows["goal"][0] == len(tasks)
+    assert rows["dir"][1] == 1.0 and rows["goal"][1] == 0.0
+    assert rows["goal"][2] > 0.95 and rows["dir"][2] < 0.5
+    assert all(r2 is None for *_, r2 in task_inference.by_type(dist, tasks, returns, refs, None))
