@@ -33,12 +33,12 @@ guess. If least squares finds the goal and this does not, the goal is in the con
 signal a network does not pick up from so few tasks (e.g. a reward gradient across a few cm).
 
 For a family of several types (Wheel-Dir-Goal), each kind of context also gets the type read-out:
-the leave-one-out accuracy of the task's type predicted from the posterior mean (least squares onto
-the type one-hot, then the largest entry; chance is the largest type's share), and a second table
-splits the rows by type: each type's normalised return and the R² of its own parameter block from
-the posterior mean over that type's tasks alone. A low type accuracy says the posterior does not
-tell the types apart; a high one with a low within-type R² says it does and cannot place the task
-inside a type.
+the leave-one-out accuracy of the task's type predicted from the posterior mean (ridge regression
+from (mu, mu²) onto the type one-hot, then the largest entry; chance is the largest type's share), and a second table
+splits the rows by type: each type's normalised return and the linear R² of its own parameter block
+from the posterior mean over that type's tasks alone (15 of a split's 30 on Wheel-Dir-Goal, so a
+rough read). A low type accuracy says the posterior does not tell the types apart; a high one with
+a low within-type R² says it does and cannot place the task inside a type.
 
 Reading it: if ``replay context`` scores high where ``online`` does not, training and meta-test
 contexts differ (exploration data, context size); if R² is high but the return low, z knows the
@@ -138,22 +138,28 @@ def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
     return float(1.0 - ((y - pred) ** 2).sum() / ((y - y.mean(0)) ** 2).sum())
 
 
-def type_accuracy(x: np.ndarray, labels: np.ndarray) -> float:
-    """Leave-one-out accuracy of integer ``labels`` predicted from x: least squares from [1, x] onto the
-    labels' one-hot, the largest entry taken."""
+def type_accuracy(x: np.ndarray, labels: np.ndarray, ridge: float = 1e-2) -> float:
+    """Leave-one-out accuracy of integer ``labels`` predicted from x: ridge regression from [1, x, x²]
+    (features standardised, as :func:`loo_r2`) onto the labels' one-hot, the largest entry taken. The
+    squares let it find a type held in the code's radius (one type on a ring round the other)."""
     onehot = np.eye(int(labels.max()) + 1)[labels]
-    phi = np.concatenate([np.ones((len(x), 1)), x], axis=1)
+    phi = np.concatenate([x, x ** 2], axis=1)
+    phi = (phi - phi.mean(0)) / (phi.std(0) + 1e-8)
+    phi = np.concatenate([np.ones((len(x), 1)), phi], axis=1)
     hits = 0
     for i in range(len(x)):
         keep = np.arange(len(x)) != i
-        hits += int(np.argmax(phi[i] @ np.linalg.lstsq(phi[keep], onehot[keep], rcond=None)[0]) == labels[i])
+        a = phi[keep]
+        w = np.linalg.solve(a.T @ a + ridge * np.eye(a.shape[1]), a.T @ onehot[keep])
+        hits += int(np.argmax(phi[i] @ w) == labels[i])
     return hits / len(x)
 
 
 def by_type(dist, tasks, returns: list[float], refs: list[dict], mu: torch.Tensor | None) -> list[tuple]:
-    """Per type of ``tasks``: (type, number of tasks, normalised return, R² of the type's own parameter
-    block from ``mu`` over its tasks alone, or None without a posterior). The block is the parameter
-    features that vary over the type's tasks (the other types' blocks are zero there)."""
+    """Per type of ``tasks``: (type, number of tasks, normalised return, linear leave-one-out R² of the
+    type's own parameter block from ``mu`` over its tasks alone, or None without a posterior or with
+    too few tasks for the fit). The block is the parameter features that vary over the type's tasks
+    (the other types' blocks are zero there)."""
     out = []
     for name in dist.types:
         rows = [i for i, t in enumerate(tasks) if t.type == name]
@@ -162,8 +168,8 @@ def by_type(dist, tasks, returns: list[float], refs: list[dict], mu: torch.Tenso
         r2 = None
         features = np.stack([dist.task_features(tasks[i])[len(dist.types):] for i in rows])
         block = features[:, features.std(0) > 0]
-        if mu is not None and block.shape[1] and len(rows) > 2:
-            r2 = loo_r2(mu.numpy()[rows], block)
+        if mu is not None and block.shape[1] and len(rows) > mu.shape[1] + 2:
+            r2 = linear_r2(mu.numpy()[rows], block)  # linear: a type holds half a split's tasks or fewer
         out.append((name, len(rows), normalise([returns[i] for i in rows], [refs[i] for i in rows]), r2))
     return out
 
@@ -300,7 +306,8 @@ def main() -> None:
                       + (f" {accuracy} |" if several else ""))
                 typed += [(split, name, *row) for row in by_type(algo.dist, tasks, returns, refs, m)]
         if several:
-            print("\nBy type (R² of the type's own parameter block from mu, over that type's tasks alone):\n")
+            print("\nBy type (linear leave-one-out R² of the type's own parameter block from mu, over that type's "
+                  "tasks alone: few tasks, so a rough read):\n")
             print("| split | z from | type | tasks | normalised return | R² of its parameters from mu |")
             print("| --- | --- | --- | --- | --- | --- |")
             for split, name, kind, n, score, r2 in typed:

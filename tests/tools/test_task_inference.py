@@ -65,6 +65,10 @@ def test_type_accuracy_reads_a_type_code_and_not_noise():
     coded[:, 2] += np.where(labels == 1, 1.0, -1.0)  # one latent dimension holds the type
     assert task_inference.type_accuracy(coded, labels) > 0.95
     assert task_inference.type_accuracy(rng.normal(size=(60, 5)), labels) < 0.75
+    # One type on a ring round the other: no line separates them, the code's radius does.
+    angle, radius = rng.uniform(0, 2 * np.pi, 60), np.where(labels == 1, 2.0, 0.5) + 0.1 * rng.normal(size=60)
+    ring = np.c_[radius * np.cos(angle), radius * np.sin(angle), rng.normal(size=(60, 3))]
+    assert task_inference.type_accuracy(ring, labels) > 0.9
 
 
 def test_by_type_splits_returns_and_scores_each_type_on_its_own_block():
