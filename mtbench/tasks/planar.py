@@ -17,6 +17,11 @@ reward is the velocity component toward the goal, measured as the drop in distan
 that it telescopes (driving away and back again earns nothing); once within ``goal_tolerance`` of
 the goal it is a constant ``goal_bonus`` per step, set by each family to its top speed, so staying
 at the goal earns what full-speed driving earns and stopping is the optimal behaviour there.
+A consequence for meta-learners: far from its goal a balanced 'goal' task rewards the same
+transitions as the 'dir' task along the goal's bearing, so the type shows in a context only near
+the goal (on Wheel-Dir-Goal, exploration episodes from the start are a median R² 0.985 explained by
+the best 'dir' task: ``reports/yardstick/probes/type_ambiguity.txt``); in original mode a 'goal'
+reward is a negative distance, unlike any 'dir' reward wherever the body is.
 Forward/backward types are 'dir' with θ fixed to 0 or π (:data:`FIXED_DIRECTIONS`).
 """
 
