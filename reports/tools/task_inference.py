@@ -34,9 +34,9 @@ signal a network does not pick up from so few tasks (e.g. a reward gradient acro
 
 For a family of several types (Wheel-Dir-Goal), each kind of context also gets the type read-out:
 the leave-one-out accuracy of the task's type predicted from the posterior mean (ridge regression
-from (mu, mu²) onto the type one-hot, then the largest entry; chance is the largest type's share), and a second table
-splits the rows by type: each type's normalised return and the linear R² of its own parameter block
-from the posterior mean over that type's tasks alone (15 of a split's 30 on Wheel-Dir-Goal, so a
+from (mu, mu²) onto the type one-hot, then the largest entry; chance is the largest type's share),
+and a second table splits the rows by type: each type's normalised return and the linear R² of its
+own parameter block from the posterior mean over that type's tasks alone (15 of a split's 30 on Wheel-Dir-Goal, so a
 rough read). A low type accuracy says the posterior does not tell the types apart; a high one with
 a low within-type R² says it does and cannot place the task inside a type.
 
@@ -114,17 +114,23 @@ def subsample(context: dict[str, np.ndarray], n: int, rng: np.random.Generator) 
     return {k: v[idx] for k, v in context.items()}
 
 
-def loo_r2(x: np.ndarray, y: np.ndarray, ridge: float = 1e-2) -> float:
-    """Leave-one-out R² of y from [1, x, x²] by ridge regression (features standardised)."""
+def loo_ridge(x: np.ndarray, y: np.ndarray, ridge: float = 1e-2) -> np.ndarray:
+    """Leave-one-out predictions of y from [1, x, x²] by ridge regression (features standardised)."""
     phi = np.concatenate([x, x ** 2], axis=1)
     phi = (phi - phi.mean(0)) / (phi.std(0) + 1e-8)
     phi = np.concatenate([np.ones((len(x), 1)), phi], axis=1)
-    pred = np.zeros_like(y)
+    pred = np.zeros_like(y, dtype=np.float64)
     for i in range(len(x)):
         keep = np.arange(len(x)) != i
         a = phi[keep]
         w = np.linalg.solve(a.T @ a + ridge * np.eye(a.shape[1]), a.T @ y[keep])
         pred[i] = phi[i] @ w
+    return pred
+
+
+def loo_r2(x: np.ndarray, y: np.ndarray, ridge: float = 1e-2) -> float:
+    """Leave-one-out R² of y from [1, x, x²] by ridge regression (features standardised)."""
+    pred = loo_ridge(x, y, ridge)
     return float(1.0 - ((y - pred) ** 2).sum() / ((y - y.mean(0)) ** 2).sum())
 
 
@@ -139,20 +145,11 @@ def linear_r2(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def type_accuracy(x: np.ndarray, labels: np.ndarray, ridge: float = 1e-2) -> float:
-    """Leave-one-out accuracy of integer ``labels`` predicted from x: ridge regression from [1, x, x²]
-    (features standardised, as :func:`loo_r2`) onto the labels' one-hot, the largest entry taken. The
-    squares let it find a type held in the code's radius (one type on a ring round the other)."""
+    """Leave-one-out accuracy of integer ``labels`` predicted from x: :func:`loo_ridge` onto the labels'
+    one-hot, the largest entry taken. The squares let it find a type held in the code's radius (one
+    type on a ring round the other)."""
     onehot = np.eye(int(labels.max()) + 1)[labels]
-    phi = np.concatenate([x, x ** 2], axis=1)
-    phi = (phi - phi.mean(0)) / (phi.std(0) + 1e-8)
-    phi = np.concatenate([np.ones((len(x), 1)), phi], axis=1)
-    hits = 0
-    for i in range(len(x)):
-        keep = np.arange(len(x)) != i
-        a = phi[keep]
-        w = np.linalg.solve(a.T @ a + ridge * np.eye(a.shape[1]), a.T @ onehot[keep])
-        hits += int(np.argmax(phi[i] @ w) == labels[i])
-    return hits / len(x)
+    return float(np.mean(np.argmax(loo_ridge(x, onehot, ridge), axis=1) == labels))
 
 
 def by_type(dist, tasks, returns: list[float], refs: list[dict], mu: torch.Tensor | None) -> list[tuple]:
@@ -301,7 +298,7 @@ def main() -> None:
             labels = np.array([algo.dist.types.index(t.type) for t in tasks])
             for name, returns, m, v in rows:
                 info = ("", "") if m is None else (f"{float(v.mean()):.4f}", f"{loo_r2(m.numpy(), params):.2f}")
-                accuracy = "" if m is None else f"{type_accuracy(m.numpy(), labels):.2f}"
+                accuracy = "" if m is None or not several else f"{type_accuracy(m.numpy(), labels):.2f}"
                 print(f"| {split} | {name} | {normalise(returns, refs):.3f} | {info[0]} | {info[1]} |"
                       + (f" {accuracy} |" if several else ""))
                 typed += [(split, name, *row) for row in by_type(algo.dist, tasks, returns, refs, m)]
