@@ -1,0 +1,153 @@
+"""PEARL's meta-test protocol with z the posterior's mean instead of a sample, and with more episodes.
+
+From a PEARL run's last checkpoint (not committed: it runs on the machine that trained the run), the
+run's own evaluation (``PEARL.evaluate``: the test tasks and as many train tasks, ``num_exp_traj_eval``
+exploration episodes, then every episode with z from q(z | all of the task's episodes so far)), twice:
+with z sampled from the posterior, as PEARL and oyster do (with the run's episode count this gives
+exactly the run's own ``eval.jsonl`` records at that iteration), and with z the posterior mean. Per
+split, type and episode: the oracle-normalised return of each, and the mean posterior variance that
+episode's z came from. ``--episodes`` runs the protocol longer than the run's
+``num_steps_per_eval``, so later episodes' contexts hold posterior episodes too.
+
+It answers two questions the committed runs raised:
+
+- The belief variant on WheelDir at ``long`` peaks near 0.94 and declines to 0.86 while its
+  posterior variance (``latent_z_var`` in progress.csv) climbs from 0.12 to 0.56: with the critic's
+  gradient stopped at z (``encoder_gradient='supervision'``) only the KL term acts on the variance,
+  and it pulls it to the prior's 1. If the decline is the sample's noise, the mean gets it back.
+- On Wheel-Dir-Goal the protocol's one posterior episode is inferred from exploration alone, where
+  a balanced 'goal' task looks like a 'dir' task (``type_ambiguity.py``). Episodes whose context
+  holds a posterior episode, which drives towards the inferred bearing and so near a goal, show
+  whether more adaptation would tell the type.
+
+    python reports/yardstick/probes/posterior_mean.py runs/RUN [--episodes 6] [--repeats 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from baselines import runner
+from baselines.pearl import encoder_input, sample_z, same_length_groups, stacked
+from mtbench.cli import load_agent
+
+MODES = ("sample", "mean")
+
+
+def posterior_codes(algo, mode: str, variances: dict[int, list[float]]):
+    """``algo.posterior_codes`` with z the posterior's sample (``mode`` 'sample': the same draws) or its mean
+    ('mean': the sample is drawn and dropped, so both modes draw the same random numbers); each posterior's
+    variance (the mean over z's entries) is appended to ``variances`` under the episodes its context held."""
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r} is not one of {MODES}")
+    cfg = algo.cfg
+
+    @torch.no_grad()
+    def codes(contexts, previous=None):
+        out: list = [None] * len(contexts)
+        for group in same_length_groups(contexts):
+            rows = encoder_input(algo.to_device(stacked(contexts, group)), cfg.use_next_obs_in_context)
+            mu, var = algo.agent.encode(rows)
+            z = mu
+            if cfg.use_information_bottleneck:
+                z = sample_z(mu, var, algo.torch_gen)
+                if mode == "mean":
+                    z = mu
+            variances[len(contexts[group[0]]["obs"]) // cfg.max_path_length] += var.float().mean(dim=1).tolist()
+            for i, row in zip(group, z):
+                out[i] = row
+        return torch.stack(out)
+
+    return codes
+
+
+def protocol(algo, iteration: int, episodes: int, mode: str, repeats: int | None = None
+             ) -> tuple[list[dict], dict[int, list[float]]]:
+    """``algo.evaluate(iteration)`` with ``episodes`` episodes per task, ``repeats`` runs of the protocol per
+    task (default the run's ``num_evals``; the records average them) and z the posterior's sample or mean
+    (``mode``); its records, and each posterior variance keyed by the number of episodes its context held.
+
+    Both modes share their exploration episodes. The run's own records come back only at the run's
+    episodes and repeats: more of either moves later tasks' draws."""
+    variances: dict[int, list[float]] = defaultdict(list)
+    codes = posterior_codes(algo, mode, variances)
+    own = algo.cfg
+    algo.cfg = dataclasses.replace(own, num_steps_per_eval=episodes * own.max_path_length,
+                                   num_evals=repeats or own.num_evals)
+    algo.posterior_codes = codes
+    try:
+        return algo.evaluate(iteration), dict(variances)
+    finally:
+        algo.cfg = own
+        del algo.posterior_codes
+
+
+def normalised(records: list[dict], refs: dict[tuple[str, int], dict]) -> dict[tuple[str, str], np.ndarray]:
+    """Per (split, type, and "all"): each episode's mean return over the tasks, oracle-normalised as the run's
+    ``normalized_test`` is, (R - R_random) / (R_oracle - R_random) with the tasks' mean references."""
+    groups = defaultdict(list)
+    for r in records:
+        for kind in (r["task_type"], "all"):
+            groups[(r["split"], kind)].append(r)
+    out = {}
+    for key, rows in groups.items():
+        returns = np.mean([r["episode_returns"] for r in rows], axis=0)
+        oracle, random = (np.mean([refs[(r["split"], r["task_index"])][k] for r in rows]) for k in ("oracle", "random"))
+        out[key] = (returns - random) / (oracle - random)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="episodes per task (default: the run's num_steps_per_eval / max_path_length)")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="runs of the protocol per task, averaged (default: the run's num_evals)")
+    args = parser.parse_args()
+    config = runner.read_config(args.run_dir)
+    if config["algo"] != "pearl":
+        raise SystemExit(f"{args.run_dir} is a {config['algo']!r} run; this probe reads PEARL's posterior (algo 'pearl')")
+    algo, iteration = load_agent("pearl").load(args.run_dir, device="cpu")
+    cfg = algo.cfg
+    episodes = args.episodes or cfg.num_steps_per_eval // cfg.max_path_length
+    if episodes <= cfg.num_exp_traj_eval:
+        raise SystemExit(f"--episodes {episodes} leaves no posterior episode: the run explores for "
+                         f"num_exp_traj_eval={cfg.num_exp_traj_eval}")
+    try:
+        refs = {}
+        for split, tasks in (("train", algo.eval_train_tasks), ("test", algo.eval_test_tasks)):
+            for t in runner.reference_returns(config["env"], cfg.reward_mode, tasks, cfg.max_path_length)["tasks"]:
+                refs[(split, t["task_index"])] = t
+        results = {mode: protocol(algo, iteration, episodes, mode, args.repeats) for mode in MODES}
+    finally:
+        algo.close()
+    print(f"{args.run_dir}: PEARL on {config['env']} ({cfg.reward_mode}), iteration {iteration}, {episodes} episodes "
+          f"per task, {args.repeats or cfg.num_evals} run(s) of the protocol each, the first {cfg.num_exp_traj_eval} exploring (z from the prior); the run's own protocol has "
+          f"{cfg.num_steps_per_eval // cfg.max_path_length}. Per episode, the tasks' mean return, oracle-normalised as the run's normalized_test.\n")
+    scores = {mode: normalised(records, refs) for mode, (records, _) in results.items()}
+    head = " | ".join(f"ep {k + 1}" for k in range(episodes))
+    print(f"| split | type | z | {head} |")
+    print("| --- | --- | --- | " + " | ".join("---" for _ in range(episodes)) + " |")
+    one_type = len(algo.dist.types) == 1
+    for key in sorted(scores["sample"]):
+        if one_type and key[1] != "all":
+            continue
+        for mode in MODES:
+            print(f"| {key[0]} | {key[1]} | {mode} | " + " | ".join(f"{x:.3f}" for x in scores[mode][key]) + " |")
+    print("\nMean posterior variance of z by the episodes its context held (both splits; the same contexts in "
+          "both modes until the first posterior episode):\n")
+    print("| episodes in context | " + " | ".join(MODES) + " |")
+    print("| --- | " + " | ".join("---" for _ in MODES) + " |")
+    for held in sorted(results["sample"][1]):
+        print(f"| {held} | " + " | ".join(f"{np.mean(results[m][1][held]):.4f}" for m in MODES) + " |")
+
+
+if __name__ == "__main__":
+    main()
