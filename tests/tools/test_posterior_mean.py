@@ -82,3 +82,25 @@ def test_normalised_is_the_runs_ratio_of_means():
     np.testing.assert_allclose(scores[("test", "dir")], [0.0, 20.0 / 30.0])
     np.testing.assert_allclose(scores[("test", "goal")], [0.5, 0.5])
     np.testing.assert_allclose(scores[("test", "all")], [5.0 / 3 / (70.0 / 3), 45.0 / 3 / (70.0 / 3)])
+
+
+def test_training_codes_read_the_encoder_buffers():
+    cfg = make_config(ENV, "smoke", {"task_supervision_weight": "1", "encoder_gradient": "supervision"})
+    agent = PEARL(ENV, cfg, seed=0)
+    try:
+        rng = np.random.default_rng(0)
+        n = 2 * cfg.embedding_batch_size
+        for task in agent.eval_train_tasks:
+            agent.enc_replay[task.index].add(rng.normal(size=(n, agent.obs_dim)), rng.uniform(-1, 1, (n, agent.act_dim)),
+                                             rng.normal(size=(n, 1)), rng.normal(size=(n, agent.obs_dim)), np.zeros((n, 1)))
+        codes = posterior_mean.training_codes(agent, np.random.default_rng(1))
+        replay = agent.enc_replay.sample([t.index for t in agent.eval_train_tasks], cfg.embedding_batch_size,
+                                         np.random.default_rng(1))
+        with torch.no_grad():
+            mu, var = agent.agent.encode(torch.as_tensor(encoder_input(replay, cfg.use_next_obs_in_context)))
+        assert codes["mean |mu|"] == pytest.approx(float(mu.abs().mean()))
+        assert codes["mean variance"] == pytest.approx(float(var.mean()))
+        assert codes["signal to noise"] == pytest.approx(float(mu.std(dim=0).mean() / var.mean().sqrt()))
+        assert codes["read-out weight norm"] == pytest.approx(float(agent.agent.task_head.weight.detach().norm()))
+    finally:
+        agent.close()

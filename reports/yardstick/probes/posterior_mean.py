@@ -7,7 +7,9 @@ with z sampled from the posterior, as PEARL and oyster do (with the run's episod
 exactly the run's own ``eval.jsonl`` records at that iteration), and with z the posterior mean. Per
 split, type and episode: the oracle-normalised return of each, and the mean posterior variance that
 episode's z came from. ``--episodes`` runs the protocol longer than the run's
-``num_steps_per_eval``, so later episodes' contexts hold posterior episodes too.
+``num_steps_per_eval``, so later episodes' contexts hold posterior episodes too. Last, the z the critic
+and policy train on (``training_codes``): its mean |mu| and variance from train-size replay contexts,
+how far apart the tasks' codes are against a sample's noise, and the belief read-out's norm.
 
 It answers two questions the committed runs raised:
 
@@ -88,6 +90,25 @@ def protocol(algo, iteration: int, episodes: int, mode: str, repeats: int | None
         del algo.posterior_codes
 
 
+def training_codes(algo, rng: np.random.Generator) -> dict[str, float]:
+    """The z the critic and policy train on: the posterior from ``embedding_batch_size`` transitions of each
+    evaluated train task's encoder buffer. Its mean |mu| and variance, and the signal to noise of a sample:
+    the spread of mu across the tasks (its standard deviation per entry, averaged) over a sample's own
+    standard deviation (the root of the mean variance). With the belief supervision, also the norm of its
+    linear read-out (``task_head``): the read-out can grow as mu shrinks and keep the supervision's loss,
+    so the KL alone decides their scale."""
+    tasks = [t.index for t in algo.eval_train_tasks]
+    replay = algo.enc_replay.sample(tasks, algo.cfg.embedding_batch_size, rng)
+    rows = encoder_input(algo.to_device({k: v for k, v in replay.items()}), algo.cfg.use_next_obs_in_context)
+    with torch.no_grad():
+        mu, var = (x.float() for x in algo.agent.encode(rows))
+    out = {"mean |mu|": float(mu.abs().mean()), "mean variance": float(var.mean()),
+           "signal to noise": float(mu.std(dim=0).mean() / var.mean().sqrt())}
+    if algo.agent.task_head is not None:
+        out["read-out weight norm"] = float(algo.agent.task_head.weight.detach().norm())
+    return out
+
+
 def normalised(records: list[dict], refs: dict[tuple[str, int], dict]) -> dict[tuple[str, str], np.ndarray]:
     """Per (split, type, and "all"): each episode's mean return over the tasks, oracle-normalised as the run's
     ``normalized_test`` is, (R - R_random) / (R_oracle - R_random) with the tasks' mean references."""
@@ -126,6 +147,7 @@ def main() -> None:
             for t in runner.reference_returns(config["env"], cfg.reward_mode, tasks, cfg.max_path_length)["tasks"]:
                 refs[(split, t["task_index"])] = t
         results = {mode: protocol(algo, iteration, episodes, mode, args.repeats) for mode in MODES}
+        trained_on = training_codes(algo, np.random.default_rng(0))
     finally:
         algo.close()
     print(f"{args.run_dir}: PEARL on {config['env']} ({cfg.reward_mode}), iteration {iteration}, {episodes} episodes "
@@ -147,6 +169,8 @@ def main() -> None:
     print("| --- | " + " | ".join("---" for _ in MODES) + " |")
     for held in sorted(results["sample"][1]):
         print(f"| {held} | " + " | ".join(f"{np.mean(results[m][1][held]):.4f}" for m in MODES) + " |")
+    print(f"\nThe z it trains on (posterior from {cfg.embedding_batch_size} transitions of each train task's encoder "
+          "buffer): " + ", ".join(f"{k} {v:.4f}" for k, v in trained_on.items()))
 
 
 if __name__ == "__main__":
