@@ -31,20 +31,35 @@ def _returns(records):
 
 def test_sample_mode_is_the_runs_own_evaluation(algo):
     own = algo.evaluate(3)
-    records, variances = posterior_mean.protocol(algo, 3, episodes=3, mode="sample")
+    records, calls = posterior_mean.protocol(algo, 3, episodes=3, mode="sample")
     assert _returns(records) == _returns(own)
-    assert set(variances) == {2}  # one posterior episode, inferred from the two exploration episodes
+    assert set(posterior_mean.variances(calls)) == {2}  # one posterior episode, inferred from the two exploring
     assert algo.evaluate(3) == own  # the agent is left as it was
 
 
 def test_mean_mode_changes_only_the_posterior_episodes(algo):
     sample, _ = posterior_mean.protocol(algo, 3, episodes=4, mode="sample")
-    mean, variances = posterior_mean.protocol(algo, 3, episodes=4, mode="mean")
-    assert set(variances) == {2, 3}
+    mean, calls = posterior_mean.protocol(algo, 3, episodes=4, mode="mean")
+    assert set(posterior_mean.variances(calls)) == {2, 3}
     a, b = _returns(sample), _returns(mean)
     assert all(len(v) == 4 for v in a.values())
     np.testing.assert_array_equal([v[:2] for v in a.values()], [b[k][:2] for k in a])  # exploration is shared
     assert any(a[k][2:] != b[k][2:] for k in a)
+
+
+def test_posterior_means_follow_the_evaluations_order(algo):
+    _, calls = posterior_mean.protocol(algo, 3, episodes=4, mode="sample", repeats=2)
+    means = posterior_mean.posterior_means(algo, calls, episodes=4, repeats=2)
+    assert set(means) == {(split, held) for split in ("train", "test") for held in (2, 3)}
+    assert len(means[("test", 2)]) == len(algo.eval_test_tasks)
+    # the first run of the protocol's last chunk of test tasks, after their two exploration episodes
+    width = algo.wide_vec.num_envs
+    last = (len(algo.eval_test_tasks) - 1) // width * width
+    n_test_calls = 2 * 2 * -(-len(algo.eval_test_tasks) // width)
+    first_of_last_chunk = calls[len(calls) - n_test_calls + 2 * (last // width)]
+    np.testing.assert_array_equal(means[("test", 2)][last:], first_of_last_chunk["mu"])
+    assert posterior_mean.posterior_means(algo, calls[:-1], episodes=4, repeats=2) is None
+    assert posterior_mean.posterior_means(algo, calls[1:] + calls[:1], episodes=4, repeats=2) is None
 
 
 def test_mean_codes_are_the_posterior_mean(algo):
@@ -56,21 +71,23 @@ def test_mean_codes_are_the_posterior_mean(algo):
                  "rewards": rng.normal(size=(n, 1)).astype(np.float32),
                  "next_obs": rng.normal(size=(n, obs_dim)).astype(np.float32),
                  "terminals": np.zeros((n, 1), np.float32)} for _ in range(3)]
-    variances = {2: []}
-    codes = posterior_mean.posterior_codes(algo, "mean", variances)(contexts)
+    calls = []
+    codes = posterior_mean.posterior_codes(algo, "mean", calls)(contexts)
     rows = encoder_input(algo.to_device({k: np.stack([c[k] for c in contexts]) for k in contexts[0]}),
                          algo.cfg.use_next_obs_in_context)
     with torch.no_grad():
         mu, var = algo.agent.encode(rows)
     torch.testing.assert_close(codes, mu)
-    np.testing.assert_allclose(variances[2], var.mean(dim=1).numpy(), rtol=1e-6)
+    assert calls[0]["held"] == [2, 2, 2]
+    np.testing.assert_allclose(calls[0]["mu"], mu.numpy())
+    assert posterior_mean.variances(calls) == pytest.approx({2: float(var.mean())})
     # The sample mode draws as PEARL does: the same generator state gives PEARL's own codes.
     state = algo.torch_gen.get_state()
-    ours = posterior_mean.posterior_codes(algo, "sample", {2: []})(contexts)
+    ours = posterior_mean.posterior_codes(algo, "sample", [])(contexts)
     algo.torch_gen.set_state(state)
     torch.testing.assert_close(ours, algo.posterior_codes(contexts))
     with pytest.raises(ValueError, match=r"mode 'median' is not one of \('sample', 'mean'\)"):
-        posterior_mean.posterior_codes(algo, "median", {})
+        posterior_mean.posterior_codes(algo, "median", [])
 
 
 def test_normalised_is_the_runs_ratio_of_means():

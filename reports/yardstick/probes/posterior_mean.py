@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 from collections import defaultdict
 from pathlib import Path
 
@@ -39,13 +40,18 @@ from baselines import runner
 from baselines.pearl import encoder_input, sample_z, same_length_groups, stacked
 from mtbench.cli import load_agent
 
+_spec = importlib.util.spec_from_file_location("task_inference", Path(__file__).parents[2] / "tools" / "task_inference.py")
+task_inference = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(task_inference)
+
 MODES = ("sample", "mean")
 
 
-def posterior_codes(algo, mode: str, variances: dict[int, list[float]]):
+def posterior_codes(algo, mode: str, calls: list[dict]):
     """``algo.posterior_codes`` with z the posterior's sample (``mode`` 'sample': the same draws) or its mean
-    ('mean': the sample is drawn and dropped, so both modes draw the same random numbers); each posterior's
-    variance (the mean over z's entries) is appended to ``variances`` under the episodes its context held."""
+    ('mean': the sample is drawn and dropped, so both modes draw the same random numbers). Each call is
+    appended to ``calls``: the episodes each context held, and the posterior's mean and variance (numpy
+    arrays, one row per context, in the call's order)."""
     if mode not in MODES:
         raise ValueError(f"mode {mode!r} is not one of {MODES}")
     cfg = algo.cfg
@@ -53,6 +59,7 @@ def posterior_codes(algo, mode: str, variances: dict[int, list[float]]):
     @torch.no_grad()
     def codes(contexts, previous=None):
         out: list = [None] * len(contexts)
+        mus, variances = [None] * len(contexts), [None] * len(contexts)
         for group in same_length_groups(contexts):
             rows = encoder_input(algo.to_device(stacked(contexts, group)), cfg.use_next_obs_in_context)
             mu, var = algo.agent.encode(rows)
@@ -61,33 +68,65 @@ def posterior_codes(algo, mode: str, variances: dict[int, list[float]]):
                 z = sample_z(mu, var, algo.torch_gen)
                 if mode == "mean":
                     z = mu
-            variances[len(contexts[group[0]]["obs"]) // cfg.max_path_length] += var.float().mean(dim=1).tolist()
-            for i, row in zip(group, z):
-                out[i] = row
+            for i, row, m, v in zip(group, z, mu.float().cpu().numpy(), var.float().cpu().numpy()):
+                out[i], mus[i], variances[i] = row, m, v
+        calls.append({"held": [len(c["obs"]) // cfg.max_path_length for c in contexts],
+                      "mu": np.stack(mus), "var": np.stack(variances)})
         return torch.stack(out)
 
     return codes
 
 
 def protocol(algo, iteration: int, episodes: int, mode: str, repeats: int | None = None
-             ) -> tuple[list[dict], dict[int, list[float]]]:
+             ) -> tuple[list[dict], list[dict]]:
     """``algo.evaluate(iteration)`` with ``episodes`` episodes per task, ``repeats`` runs of the protocol per
     task (default the run's ``num_evals``; the records average them) and z the posterior's sample or mean
-    (``mode``); its records, and each posterior variance keyed by the number of episodes its context held.
+    (``mode``); its records, and its posterior calls in order (:func:`posterior_codes`).
 
     Both modes share their exploration episodes. The run's own records come back only at the run's
     episodes and repeats: more of either moves later tasks' draws."""
-    variances: dict[int, list[float]] = defaultdict(list)
-    codes = posterior_codes(algo, mode, variances)
+    calls: list[dict] = []
     own = algo.cfg
     algo.cfg = dataclasses.replace(own, num_steps_per_eval=episodes * own.max_path_length,
                                    num_evals=repeats or own.num_evals)
-    algo.posterior_codes = codes
+    algo.posterior_codes = posterior_codes(algo, mode, calls)
     try:
-        return algo.evaluate(iteration), dict(variances)
+        return algo.evaluate(iteration), calls
     finally:
         algo.cfg = own
         del algo.posterior_codes
+
+
+def variances(calls: list[dict]) -> dict[int, float]:
+    """The mean posterior variance (over contexts and z's entries) by the episodes its context held."""
+    out = defaultdict(list)
+    for call in calls:
+        for held, var in zip(call["held"], call["var"]):
+            out[held].append(float(var.mean()))
+    return {held: float(np.mean(v)) for held, v in sorted(out.items())}
+
+
+def posterior_means(algo, calls: list[dict], episodes: int, repeats: int) -> dict[tuple[str, int], np.ndarray] | None:
+    """Per (split, episodes in the context): the posterior mean of every evaluated task of the split, in the
+    split's order, from the protocol's first run of each task; None where the calls do not follow the
+    evaluation's order (every chunk of ``wide_vec.num_envs`` tasks inferred together after each of its
+    posterior episodes' predecessors, as on families whose episodes all last ``max_path_length``)."""
+    width, first = algo.wide_vec.num_envs, algo.cfg.num_exp_traj_eval
+    calls = iter(calls)
+    out: dict[tuple[str, int], list] = defaultdict(list)
+    for split, tasks in (("train", algo.eval_train_tasks), ("test", algo.eval_test_tasks)):
+        for repeat in range(repeats):
+            for start in range(0, len(tasks), width):
+                n = len(tasks[start:start + width])
+                for held in range(first, episodes):
+                    call = next(calls, None)
+                    if call is None or call["held"] != [held] * n:
+                        return None
+                    if repeat == 0:
+                        out[(split, held)].append(call["mu"])
+    if next(calls, None) is not None:
+        return None
+    return {k: np.concatenate(v) for k, v in out.items()}
 
 
 def training_codes(algo, rng: np.random.Generator) -> dict[str, float]:
@@ -148,6 +187,12 @@ def main() -> None:
                 refs[(split, t["task_index"])] = t
         results = {mode: protocol(algo, iteration, episodes, mode, args.repeats) for mode in MODES}
         trained_on = training_codes(algo, np.random.default_rng(0))
+        several = len(algo.dist.types) > 1
+        if several:
+            labels = {split: np.array([algo.dist.types.index(t.type) for t in tasks])
+                      for split, tasks in (("train", algo.eval_train_tasks), ("test", algo.eval_test_tasks))}
+            means = {mode: posterior_means(algo, calls, episodes, args.repeats or cfg.num_evals)
+                     for mode, (_, calls) in results.items()}
     finally:
         algo.close()
     print(f"{args.run_dir}: PEARL on {config['env']} ({cfg.reward_mode}), iteration {iteration}, {episodes} episodes "
@@ -157,9 +202,8 @@ def main() -> None:
     head = " | ".join(f"ep {k + 1}" for k in range(episodes))
     print(f"| split | type | z | {head} |")
     print("| --- | --- | --- | " + " | ".join("---" for _ in range(episodes)) + " |")
-    one_type = len(algo.dist.types) == 1
     for key in sorted(scores["sample"]):
-        if one_type and key[1] != "all":
+        if not several and key[1] != "all":
             continue
         for mode in MODES:
             print(f"| {key[0]} | {key[1]} | {mode} | " + " | ".join(f"{x:.3f}" for x in scores[mode][key]) + " |")
@@ -167,8 +211,20 @@ def main() -> None:
           "both modes until the first posterior episode):\n")
     print("| episodes in context | " + " | ".join(MODES) + " |")
     print("| --- | " + " | ".join("---" for _ in MODES) + " |")
-    for held in sorted(results["sample"][1]):
-        print(f"| {held} | " + " | ".join(f"{np.mean(results[m][1][held]):.4f}" for m in MODES) + " |")
+    spread = {mode: variances(calls) for mode, (_, calls) in results.items()}
+    for held in spread["sample"]:
+        print(f"| {held} | " + " | ".join(f"{spread[m].get(held, float('nan')):.4f}" for m in MODES) + " |")
+    if several:
+        print("\nType read-out from the posterior mean by the episodes its context held (leave-one-out accuracy, "
+              "task_inference.type_accuracy; the protocol's first run of each task; chance is the largest type's share):\n")
+        if None in means.values():
+            print("(not read: the protocol's posterior calls did not follow its chunks of tasks, e.g. episodes that end early)")
+        else:
+            print("| split | episodes in context | " + " | ".join(MODES) + " |")
+            print("| --- | --- | " + " | ".join("---" for _ in MODES) + " |")
+            for split, held in sorted(means["sample"]):
+                print(f"| {split} | {held} | " + " | ".join(
+                    f"{task_inference.type_accuracy(means[m][(split, held)], labels[split]):.2f}" for m in MODES) + " |")
     print(f"\nThe z it trains on (posterior from {cfg.embedding_batch_size} transitions of each train task's encoder "
           "buffer): " + ", ".join(f"{k} {v:.4f}" for k, v in trained_on.items()))
 
