@@ -187,7 +187,12 @@ class PEARLConfig:
     ``task_supervision_weight`` > 0): a belief network trained apart from the policy and critics, which condition on
     its z, as in Humplik et al. 2019. On WheelGoal the critic's gradient is 5 to 300 times the supervision's and
     its encoder places the train goals from replay contexts (R² 0.9) and not from fresh episodes of the same
-    tasks (0.3-0.5; baselines/README.md)."""
+    tasks (0.3-0.5; baselines/README.md). With 'supervision' and the information bottleneck, only the KL acts on
+    the posterior's variance and on the scale of mu (the supervision's linear read-out can grow as mu shrinks), so
+    over a long run the codes the critic and policy train on lose their signal: on WheelDir at ``long`` the
+    signal to noise of a train-size posterior sample falls from 4.7 at iteration 40 to 0.7-0.9 at the end, and the
+    score from 0.94 to 0.86-0.89, of which the posterior mean at meta-test gets back 0.02-0.03
+    (``reports/yardstick/probes/posterior_mean.py``). ``use_information_bottleneck=False`` has no KL to do it."""
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
