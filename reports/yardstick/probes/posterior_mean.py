@@ -17,10 +17,14 @@ It answers two questions the committed runs raised:
   posterior variance (``latent_z_var`` in progress.csv) climbs from 0.12 to 0.56: with the critic's
   gradient stopped at z (``encoder_gradient='supervision'``) only the KL term acts on the variance,
   and it pulls it to the prior's 1. If the decline is the sample's noise, the mean gets it back.
+  Found: about half of it (0.02-0.03 of 0.05-0.08 at the end, on three seeds), while the codes
+  the policy trains on fall from a signal to noise of 4.7 to 0.7-0.9 (``posterior-mean-*.txt``).
 - On Wheel-Dir-Goal the protocol's one posterior episode is inferred from exploration alone, where
   a balanced 'goal' task looks like a 'dir' task (``type_ambiguity.py``). Episodes whose context
   holds a posterior episode, which drives towards the inferred bearing and so near a goal, show
-  whether more adaptation would tell the type.
+  whether more adaptation would tell the type; for several types the probe adds the type read-out
+  (``task_inference.type_accuracy``) by the episodes a context held. Found: no better returns in
+  episodes 4-6, and a type read-out that grows on train tasks only.
 
     python reports/yardstick/probes/posterior_mean.py runs/RUN [--episodes 6] [--repeats 4]
 """
