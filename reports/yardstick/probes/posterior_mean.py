@@ -142,7 +142,7 @@ def training_codes(algo, rng: np.random.Generator) -> dict[str, float]:
     so the KL alone decides their scale."""
     tasks = [t.index for t in algo.eval_train_tasks]
     replay = algo.enc_replay.sample(tasks, algo.cfg.embedding_batch_size, rng)
-    rows = encoder_input(algo.to_device({k: v for k, v in replay.items()}), algo.cfg.use_next_obs_in_context)
+    rows = encoder_input(algo.to_device(replay), algo.cfg.use_next_obs_in_context)
     with torch.no_grad():
         mu, var = (x.float() for x in algo.agent.encode(rows))
     out = {"mean |mu|": float(mu.abs().mean()), "mean variance": float(var.mean()),
@@ -162,8 +162,8 @@ def normalised(records: list[dict], refs: dict[tuple[str, int], dict]) -> dict[t
     out = {}
     for key, rows in groups.items():
         returns = np.mean([r["episode_returns"] for r in rows], axis=0)
-        oracle, random = (np.mean([refs[(r["split"], r["task_index"])][k] for r in rows]) for k in ("oracle", "random"))
-        out[key] = (returns - random) / (oracle - random)
+        mean_refs = {k: np.mean([refs[(r["split"], r["task_index"])][k] for r in rows]) for k in ("oracle", "random")}
+        out[key] = runner.normalized(returns, mean_refs)
     return out
 
 
@@ -181,6 +181,7 @@ def main() -> None:
     algo, iteration = load_agent("pearl").load(args.run_dir, device="cpu")
     cfg = algo.cfg
     episodes = args.episodes or cfg.num_steps_per_eval // cfg.max_path_length
+    repeats = args.repeats or cfg.num_evals
     if episodes <= cfg.num_exp_traj_eval:
         raise SystemExit(f"--episodes {episodes} leaves no posterior episode: the run explores for "
                          f"num_exp_traj_eval={cfg.num_exp_traj_eval}")
@@ -189,18 +190,18 @@ def main() -> None:
         for split, tasks in (("train", algo.eval_train_tasks), ("test", algo.eval_test_tasks)):
             for t in runner.reference_returns(config["env"], cfg.reward_mode, tasks, cfg.max_path_length)["tasks"]:
                 refs[(split, t["task_index"])] = t
-        results = {mode: protocol(algo, iteration, episodes, mode, args.repeats) for mode in MODES}
+        results = {mode: protocol(algo, iteration, episodes, mode, repeats) for mode in MODES}
         trained_on = training_codes(algo, np.random.default_rng(0))
         several = len(algo.dist.types) > 1
         if several:
             labels = {split: np.array([algo.dist.types.index(t.type) for t in tasks])
                       for split, tasks in (("train", algo.eval_train_tasks), ("test", algo.eval_test_tasks))}
-            means = {mode: posterior_means(algo, calls, episodes, args.repeats or cfg.num_evals)
+            means = {mode: posterior_means(algo, calls, episodes, repeats)
                      for mode, (_, calls) in results.items()}
     finally:
         algo.close()
     print(f"{args.run_dir}: PEARL on {config['env']} ({cfg.reward_mode}), iteration {iteration}, {episodes} episodes "
-          f"per task, {args.repeats or cfg.num_evals} run(s) of the protocol each, the first {cfg.num_exp_traj_eval} exploring (z from the prior); the run's own protocol has "
+          f"per task, {repeats} run(s) of the protocol each, the first {cfg.num_exp_traj_eval} exploring (z from the prior); the run's own protocol has "
           f"{cfg.num_steps_per_eval // cfg.max_path_length}. Per episode, the tasks' mean return, oracle-normalised as the run's normalized_test.\n")
     scores = {mode: normalised(records, refs) for mode, (records, _) in results.items()}
     head = " | ".join(f"ep {k + 1}" for k in range(episodes))
