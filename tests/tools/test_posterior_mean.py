@@ -101,8 +101,10 @@ def test_normalised_is_the_runs_ratio_of_means():
     np.testing.assert_allclose(scores[("test", "all")], [5.0 / 3 / (70.0 / 3), 45.0 / 3 / (70.0 / 3)])
 
 
-def test_training_codes_read_the_encoder_buffers():
-    cfg = make_config(ENV, "smoke", {"task_supervision_weight": "1", "encoder_gradient": "supervision"})
+@pytest.mark.parametrize("bottleneck", ["true", "false"])
+def test_training_codes_read_the_encoder_buffers(bottleneck):
+    cfg = make_config(ENV, "smoke", {"task_supervision_weight": "1", "encoder_gradient": "supervision",
+                                     "use_information_bottleneck": bottleneck})
     agent = PEARL(ENV, cfg, seed=0)
     try:
         rng = np.random.default_rng(0)
@@ -117,7 +119,11 @@ def test_training_codes_read_the_encoder_buffers():
             mu, var = agent.agent.encode(torch.as_tensor(encoder_input(replay, cfg.use_next_obs_in_context)))
         assert codes["mean |mu|"] == pytest.approx(float(mu.abs().mean()))
         assert codes["mean variance"] == pytest.approx(float(var.mean()))
-        assert codes["signal to noise"] == pytest.approx(float(mu.std(dim=0).mean() / var.mean().sqrt()))
+        assert codes["spread of mu"] == pytest.approx(float(mu.std(dim=0).mean()))
+        if bottleneck == "true":
+            assert codes["signal to noise"] == pytest.approx(float(mu.std(dim=0).mean() / var.mean().sqrt()))
+        else:  # z is mu: no noise, no ratio
+            assert codes["mean variance"] == 0 and "signal to noise" not in codes
         assert codes["read-out weight norm"] == pytest.approx(float(agent.agent.task_head.weight.detach().norm()))
     finally:
         agent.close()

@@ -137,7 +137,8 @@ def training_codes(algo, rng: np.random.Generator) -> dict[str, float]:
     """The z the critic and policy train on: the posterior from ``embedding_batch_size`` transitions of each
     evaluated train task's encoder buffer. Its mean |mu| and variance, and the signal to noise of a sample:
     the spread of mu across the tasks (its standard deviation per entry, averaged) over a sample's own
-    standard deviation (the root of the mean variance). With the belief supervision, also the norm of its
+    standard deviation (the root of the mean variance); without the information bottleneck z is mu and the
+    variance 0, so the signal to noise is left out. With the belief supervision, also the norm of its
     linear read-out (``task_head``): the read-out can grow as mu shrinks and keep the supervision's loss,
     so the KL alone decides their scale."""
     tasks = [t.index for t in algo.eval_train_tasks]
@@ -145,8 +146,10 @@ def training_codes(algo, rng: np.random.Generator) -> dict[str, float]:
     rows = encoder_input(algo.to_device(replay), algo.cfg.use_next_obs_in_context)
     with torch.no_grad():
         mu, var = (x.float() for x in algo.agent.encode(rows))
-    out = {"mean |mu|": float(mu.abs().mean()), "mean variance": float(var.mean()),
-           "signal to noise": float(mu.std(dim=0).mean() / var.mean().sqrt())}
+    spread = float(mu.std(dim=0).mean())
+    out = {"mean |mu|": float(mu.abs().mean()), "spread of mu": spread, "mean variance": float(var.mean())}
+    if algo.cfg.use_information_bottleneck:  # without it z is mu: no noise to compare the spread with
+        out["signal to noise"] = spread / float(var.mean().sqrt())
     if algo.agent.task_head is not None:
         out["read-out weight norm"] = float(algo.agent.task_head.weight.detach().norm())
     return out
@@ -200,6 +203,8 @@ def main() -> None:
                      for mode, (_, calls) in results.items()}
     finally:
         algo.close()
+    if not cfg.use_information_bottleneck:
+        print("Without the information bottleneck z is the posterior mean in both modes, so their rows agree.\n")
     print(f"{args.run_dir}: PEARL on {config['env']} ({cfg.reward_mode}), iteration {iteration}, {episodes} episodes "
           f"per task, {repeats} run(s) of the protocol each, the first {cfg.num_exp_traj_eval} exploring (z from the prior); the run's own protocol has "
           f"{cfg.num_steps_per_eval // cfg.max_path_length}. Per episode, the tasks' mean return, oracle-normalised as the run's normalized_test.\n")
