@@ -214,7 +214,7 @@ def test_every_committed_spec_loads_with_the_registered_agents(path):
 def test_the_yardstick_specs_are_the_comparison_at_the_long_budget():
     """Issue 17's comparison: the bound, PEARL and Modular PEARL (no z on HalfCheetah), 3 seeds, at `long`."""
     agents = registered_agents()
-    runs = [r for p in SPECS if p.stem.startswith("yardstick-long-") and p.stem != "yardstick-long-pearl-belief"
+    runs = [r for p in SPECS if p.stem.startswith("yardstick-long-") and not p.stem.startswith("yardstick-long-pearl-belief")
             for r in load_spec(p, agents)]
     cells = {(r.algo, r.env, r.overrides.get("reward_mode"), r.overrides.get("latent")) for r in runs}
     wheel = [("mtbench/WheelDir-v0", None), ("mtbench/WheelGoal-v0", None), ("mtbench/WheelDirGoal-v0", "balanced")]
