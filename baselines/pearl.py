@@ -192,7 +192,8 @@ class PEARLConfig:
     over a long run the codes the critic and policy train on lose their signal: on WheelDir at ``long`` the
     signal to noise of a train-size posterior sample falls from 4.7 at iteration 40 to 0.7-0.9 at the end, and the
     score from 0.94 to 0.86-0.89, of which the posterior mean at meta-test gets back 0.02-0.03
-    (``reports/yardstick/probes/posterior_mean.py``). ``use_information_bottleneck=False`` has no KL to do it."""
+    (``reports/yardstick/probes/posterior_mean.py``). ``use_information_bottleneck=False`` has no KL to do it: on
+    one seed there the score holds 0.92-0.93 from iteration 160 to the end (0.93 at 359)."""
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
