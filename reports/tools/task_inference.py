@@ -26,11 +26,19 @@ contexts hold the goal at all: with the original reward (−‖p′ − g‖) th
 solution of the context's own transitions, given their next positions (the first two observation
 entries, as in the Point and Wheel families).
 
+Where the run's posterior is a product of Gaussian factors (PEARL's, with the information bottleneck),
+how it weighs the transitions: each latent dimension's effective number of transitions (Σw)²/Σw²,
+w = 1/var (the context's size if the factors are equally sure, 1 if one outweighs the rest), and
+the goal's R² from the product's mean against the plain mean of the same factors' means (what the
+run would read without the bottleneck's weighting).
+
 Last, whether the contexts' goal is learnable at all by an encoder of the run's shape: a fresh
 encoder of the run's form (product of Gaussians, or pooled) and a linear read-out, trained *supervised* (squared error to the goal)
 on replay contexts of 80% of the 'goal' train tasks, scored on the other 20% against the constant
-guess. If least squares finds the goal and this does not, the goal is in the contexts only as a
-signal a network does not pick up from so few tasks (e.g. a reward gradient across a few cm).
+guess; a product encoder twice, its posterior mean formed with the bottleneck (the product) and
+without it (the mean of the factors' means, ``use_information_bottleneck=false``). If least squares
+finds the goal and this does not, the goal is in the contexts only as a signal a network does not
+pick up from so few tasks (e.g. a reward gradient across a few cm).
 
 For a family of several types (Wheel-Dir-Goal), each kind of context also gets the type read-out:
 the leave-one-out accuracy of the task's type predicted from the posterior mean (ridge regression
@@ -195,6 +203,17 @@ def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 200
     print(f"- R² from the posterior mean: the goal's distance {linear_r2(mu.numpy(), np.linalg.norm(goals, axis=1)[:, None]):.2f}, "
           f"its direction (cos, sin) {linear_r2(mu.numpy(), np.c_[np.cos(angle), np.sin(angle)]):.2f}, "
           f"the goal (x, y) {linear_r2(mu.numpy(), goals):.2f}")
+    if algo.agent.use_ib and cfg.encoder == "product":
+        rows = torch.as_tensor(np.stack([encoder_input({k: v[i] for k, v in replay.items()}, cfg.use_next_obs_in_context)
+                                         for i in range(len(tasks))]))
+        with torch.no_grad():
+            factor_mu, factor_var = algo.agent.encoder(rows)
+        n_eff = effective_transitions(factor_var).numpy()
+        print(f"- the product's weighting: a latent dimension's effective number of transitions (Σw)²/Σw², "
+              f"w = 1/var, median {np.median(n_eff):.1f} of {rows.shape[1]} (10th-90th percentile "
+              f"{np.percentile(n_eff, 10):.1f}-{np.percentile(n_eff, 90):.1f}); the goal (x, y)'s R² from the "
+              f"product's mean {linear_r2(mu.numpy(), goals):.2f}, from the plain mean of the same factors' means "
+              f"{linear_r2(factor_mu.mean(1).numpy(), goals):.2f}")
     xy, r = replay["next_obs"][:, :, :2].astype(np.float64), replay["rewards"][:, :, 0].astype(np.float64)
     axes = np.array([np.linalg.svd(c - c.mean(0), compute_uv=False) / np.sqrt(len(c)) for c in xy])
     print(f"- the contexts' positions: spread (std) {xy.std(1).mean():.3f} m, mean distance from the start "
@@ -207,18 +226,34 @@ def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 200
     if supervised_steps == 0:
         return
     tasks = [t for t in algo.train_tasks if "goal" in t.params]
-    errors = np.array([supervised_goal_error(algo, cfg, tasks, rng, steps=supervised_steps) for _ in range(3)])
-    (held_out, train, constant), low, high = errors.mean(0), errors.min(0), errors.max(0)
-    print(f"- a fresh encoder of this shape trained supervised to output the goal ({supervised_steps} steps, "
-          f"{int(0.8 * len(tasks))} of {len(tasks)} 'goal' train tasks; the mean [range] of 3 initialisations): "
-          f"squared error {train:.3f} [{low[1]:.3f}, {high[1]:.3f}] on them, {held_out:.3f} [{low[0]:.3f}, "
-          f"{high[0]:.3f}] on the others (the constant guess: {constant:.3f})")
+    # A product encoder's two posteriors: PEARL's (the factors multiplied) and the one without the bottleneck
+    # (the mean of their means), trained on the same contexts; a pooled encoder's mean is the same either way.
+    forms = ((True, "with the bottleneck's product of the factors"), (False, "without the bottleneck (the mean of "
+             "the factors' means)")) if cfg.encoder == "product" else ((True, ""),)
+    for bottleneck, form in forms:
+        errors = np.array([supervised_goal_error(algo, cfg, tasks, rng, steps=supervised_steps, bottleneck=bottleneck)
+                           for _ in range(3)])
+        (held_out, train, constant), low, high = errors.mean(0), errors.min(0), errors.max(0)
+        print(f"- a fresh encoder of this shape{', ' + form + ',' if form else ''} trained supervised to output the "
+              f"goal ({supervised_steps} steps, {int(0.8 * len(tasks))} of {len(tasks)} 'goal' train tasks; the mean "
+              f"[range] of 3 initialisations): squared error {train:.3f} [{low[1]:.3f}, {high[1]:.3f}] on them, "
+              f"{held_out:.3f} [{low[0]:.3f}, {high[0]:.3f}] on the others (the constant guess: {constant:.3f})")
+
+
+def effective_transitions(var: torch.Tensor) -> torch.Tensor:
+    """How many of a context's transitions a product of Gaussian factors listens to, per latent dimension:
+    (Σw)² / Σw² with w = 1/var over the context's factors (var of shape (tasks, n, d) -> (tasks, d)); n where
+    every factor is as sure as the others, 1 where one outweighs the rest."""
+    w = torch.reciprocal(var.clamp(min=1e-7))
+    return w.sum(dim=1) ** 2 / (w ** 2).sum(dim=1)
 
 
 def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int = 2000,
-                          lr: float = 1e-3) -> tuple[float, float, float]:
+                          lr: float = 1e-3, bottleneck: bool = True) -> tuple[float, float, float]:
     """Held-out squared error of a fresh encoder (the run's shape) trained to output the goal from replay
-    contexts, supervised; returns (held-out MSE, train MSE, the constant guess's held-out MSE)."""
+    contexts, supervised; returns (held-out MSE, train MSE, the constant guess's held-out MSE). ``bottleneck``:
+    the posterior mean as the information bottleneck forms it (a product encoder's factors multiplied, each
+    weighted by its precision), or without it (the mean of the factors' means, all weighted alike)."""
     goals = torch.tensor(np.array([t.params["goal"] for t in tasks]), dtype=torch.float32)
     indices = [t.index for t in tasks]
     n_train = int(0.8 * len(tasks))
@@ -238,13 +273,13 @@ def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int
     opt = torch.optim.Adam(list(encoder.parameters()) + list(head.parameters()), lr=lr)
     for _ in range(steps):
         rows = rng.choice(n_train, min(16, n_train))
-        loss = (head(encoder.posterior(contexts(rows), True)[0]) - goals[rows]).pow(2).mean()
+        loss = (head(encoder.posterior(contexts(rows), bottleneck)[0]) - goals[rows]).pow(2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
     with torch.no_grad():
         def error(rows):
-            return float((head(encoder.posterior(contexts(rows), True)[0]) - goals[rows]).pow(2).mean())
+            return float((head(encoder.posterior(contexts(rows), bottleneck)[0]) - goals[rows]).pow(2).mean())
         held_out, train = np.arange(n_train, len(tasks)), np.arange(n_train)
         constant = float((goals[held_out] - goals[:n_train].mean(0)).pow(2).mean())
         return error(held_out), error(train), constant

@@ -52,6 +52,9 @@ def test_supervised_goal_error_learns_goals_from_informative_contexts():
                           encoder="product")
     held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
     assert held_out < 0.5 * constant, (held_out, constant)
+    # Without the bottleneck's weighting (the mean of the factors' means) the same contexts are learnable too.
+    held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300, bottleneck=False)
+    assert held_out < 0.5 * constant, (held_out, constant)
     # A run with encoder=pooled is checked with a fresh encoder of its own form (a deep set), which learns too.
     algo.agent.encoder, cfg.encoder = PooledContextEncoder(3, (32,) * 3, 4), "pooled"
     held_out, _, constant = task_inference.supervised_goal_error(algo, cfg, tasks, rng, steps=300)
@@ -90,3 +93,12 @@ def test_by_type_splits_returns_and_scores_each_type_on_its_own_block():
     assert rows["dir"][1] == 1.0 and rows["goal"][1] == 0.0
     assert rows["goal"][2] > 0.95 and rows["dir"][2] < 0.5
     assert all(r2 is None for *_, r2 in task_inference.by_type(dist, tasks, returns, refs, None))
+
+
+def test_effective_transitions_counts_the_factors_a_product_listens_to():
+    var = torch.ones(2, 64, 3)
+    var[1, 0, 0] = 1e-4  # in the second context one factor is 10^4 times surer on the first dimension
+    n_eff = task_inference.effective_transitions(var)
+    np.testing.assert_allclose(n_eff[0].numpy(), 64.0, rtol=1e-5)
+    assert 1.0 <= float(n_eff[1, 0]) < 1.02
+    np.testing.assert_allclose(n_eff[1, 1:].numpy(), 64.0, rtol=1e-5)
