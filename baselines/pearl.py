@@ -118,7 +118,8 @@ class PEARLConfig:
     kl_lambda: float = 0.1
     """Weight of KL(q(z|c) || N(0, I)) in the encoder loss."""
     use_information_bottleneck: bool = True
-    """Probabilistic z (product of Gaussians); False gives a deterministic mean embedding."""
+    """Probabilistic z (product of Gaussians); False gives a deterministic mean embedding (oyster's: z the mean of
+    the per-transition means, every transition weighted alike, no KL)."""
     use_next_obs_in_context: bool = False
     """Include s' in the encoder's transitions."""
     policy_mean_reg_weight: float = 1e-3
@@ -193,7 +194,9 @@ class PEARLConfig:
     signal to noise of a train-size posterior sample falls from 4.7 at iteration 40 to 0.7-0.9 at the end, and the
     score from 0.94 to 0.86-0.89, of which the posterior mean at meta-test gets back 0.02-0.03
     (``reports/yardstick/probes/posterior_mean.py``). ``use_information_bottleneck=False`` has no KL to do it: on
-    one seed there the score holds 0.92-0.93 from iteration 160 to the end (0.93 at 359)."""
+    three seeds there the score holds 0.92-0.94 from iteration 160 to the end (0.93-0.94 at 359). It does not
+    serve 'goal' tasks: on WheelGoal the product of Gaussians listens to a few transitions of each context, and the
+    plain mean that replaces it loses the goal (0.15 against 0.35 at ``fast``; baselines/README.md)."""
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
