@@ -196,23 +196,24 @@ def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 200
     if len(tasks) < 10:
         return
     replay = algo.enc_replay.sample([t.index for t in tasks], cfg.embedding_batch_size, rng)
-    mu, _ = posterior(algo, [{k: v[i] for k, v in replay.items()} for i in range(len(tasks))])
+    rows = torch.as_tensor(encoder_input(replay, cfg.use_next_obs_in_context))  # (tasks, n, width)
+    with torch.no_grad():
+        mu, _ = algo.agent.encode(rows)
     goals = np.array([t.params["goal"] for t in tasks])
     angle = np.arctan2(goals[:, 1], goals[:, 0])
+    goal_r2 = linear_r2(mu.numpy(), goals)
     print(f"\n'goal' train tasks ({len(tasks)}), replay contexts of {cfg.embedding_batch_size} transitions:")
     print(f"- R² from the posterior mean: the goal's distance {linear_r2(mu.numpy(), np.linalg.norm(goals, axis=1)[:, None]):.2f}, "
           f"its direction (cos, sin) {linear_r2(mu.numpy(), np.c_[np.cos(angle), np.sin(angle)]):.2f}, "
-          f"the goal (x, y) {linear_r2(mu.numpy(), goals):.2f}")
+          f"the goal (x, y) {goal_r2:.2f}")
     if algo.agent.use_ib and cfg.encoder == "product":
-        rows = torch.as_tensor(np.stack([encoder_input({k: v[i] for k, v in replay.items()}, cfg.use_next_obs_in_context)
-                                         for i in range(len(tasks))]))
         with torch.no_grad():
             factor_mu, factor_var = algo.agent.encoder(rows)
         n_eff = effective_transitions(factor_var).numpy()
         print(f"- the product's weighting: a latent dimension's effective number of transitions (Σw)²/Σw², "
               f"w = 1/var, median {np.median(n_eff):.1f} of {rows.shape[1]} (10th-90th percentile "
               f"{np.percentile(n_eff, 10):.1f}-{np.percentile(n_eff, 90):.1f}); the goal (x, y)'s R² from the "
-              f"product's mean {linear_r2(mu.numpy(), goals):.2f}, from the plain mean of the same factors' means "
+              f"product's mean {goal_r2:.2f}, from the plain mean of the same factors' means "
               f"{linear_r2(factor_mu.mean(1).numpy(), goals):.2f}")
     xy, r = replay["next_obs"][:, :, :2].astype(np.float64), replay["rewards"][:, :, 0].astype(np.float64)
     axes = np.array([np.linalg.svd(c - c.mean(0), compute_uv=False) / np.sqrt(len(c)) for c in xy])
