@@ -177,13 +177,14 @@ class ModularPEARLAgent(torch.nn.Module):
         self.target_vf.load_state_dict(self.vf.state_dict())
         self.latent_size, self.act_dim = latent, act_dim
         self.use_ib = cfg.use_information_bottleneck and cfg.latent
+        self.weighted_mean = cfg.mean_without_bottleneck == "precision"
 
     def encode(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, var) of q(z|c) as PEARL's; (T, 0) tensors in the minimal variant."""
         if self.encoder is None:
             empty = context.new_zeros(context.shape[0], 0)
             return empty, empty
-        return self.encoder.posterior(context, self.use_ib)
+        return self.encoder.posterior(context, self.use_ib, weighted=self.weighted_mean)
 
     @staticmethod
     def _groups(x: torch.Tensor, structures: torch.Tensor) -> torch.Tensor:

@@ -121,13 +121,16 @@ class ContextEncoder(nn.Module):
         params = self.net(context.reshape(tasks * n, -1))[0].reshape(tasks, n, -1)
         return params[..., :self.latent_size], F.softplus(params[..., self.latent_size:])
 
-    def posterior(self, context: torch.Tensor, information_bottleneck: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def posterior(self, context: torch.Tensor, information_bottleneck: bool,
+                  weighted: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, var) of q(z|c), each (tasks, latent): the product of the factors; without the
-        bottleneck the mean of their means (oyster averages the encoder outputs) and var 0."""
+        bottleneck the mean of their means (oyster averages the encoder outputs) and var 0, or with
+        ``weighted`` the product's mean (each factor's mean weighted by its precision) and var 0."""
         mu, var = self(context)
         if information_bottleneck:
             return product_of_gaussians(mu, var)
-        return mu.mean(dim=1), torch.zeros_like(mu[:, 0])
+        pooled = product_of_gaussians(mu, var)[0] if weighted else mu.mean(dim=1)
+        return pooled, torch.zeros_like(mu[:, 0])
 
 
 class PooledContextEncoder(nn.Module):
@@ -151,9 +154,13 @@ class PooledContextEncoder(nn.Module):
         self.head = Ensemble(1, width, (width,), 2 * latent_size, generator)
         self.latent_size = latent_size
 
-    def posterior(self, context: torch.Tensor, information_bottleneck: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def posterior(self, context: torch.Tensor, information_bottleneck: bool,
+                  weighted: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, input_size); without the
-        bottleneck var is 0."""
+        bottleneck var is 0. One Gaussian, no factors: ``weighted`` has nothing to weigh."""
+        if weighted:
+            raise ValueError("the pooled encoder gives one Gaussian per context, not one factor per transition, "
+                             "so it has no precisions to weight by (weighted=True)")
         tasks, n, _ = context.shape
         features = F.relu(self.net(context.reshape(tasks * n, -1))[0]).reshape(tasks, n, -1).mean(dim=1)
         params = self.head(features)[0]

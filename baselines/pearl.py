@@ -202,6 +202,15 @@ class PEARLConfig:
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
     to one Gaussian (``PooledContextEncoder``), which can combine transitions rather than add up their evidence.
     Same widths either way. On WheelGoal's contexts, supervised, it did no better (baselines/README.md)."""
+    mean_without_bottleneck: str = "plain"
+    """Not oyster's ('plain' is PEARL): with ``use_information_bottleneck=False``, how the per-transition factors'
+    means make the deterministic z. 'plain': their mean, every transition alike (oyster's). 'precision': the
+    product of Gaussians' mean, each factor's mean weighted by its precision (Bayesian context aggregation, Volpp
+    et al. 2021), still with no KL and no sampling, so nothing pulls the code towards the prior. It keeps what the
+    product does on 'goal' tasks, where it listens to a few transitions of each context (a median 8.6 of 64 on
+    WheelGoal; the goal's R² over replay contexts 0.97 from the product's mean, 0.24 from the plain mean), and drops
+    what declines on 'dir' tasks at ``long`` (the KL shrinking the code). Needs the bottleneck off and
+    ``encoder='product'`` (the pooled encoder has no factors to weight)."""
 
     def __post_init__(self):
         check_config(self)
@@ -211,6 +220,7 @@ PRECISIONS = ("fp32", "bf16")
 PRIOR_ACTIONS = ("policy", "uniform")
 ENCODERS = ("product", "pooled")
 ENCODER_GRADIENTS = ("critic", "supervision")
+MEANS_WITHOUT_BOTTLENECK = ("plain", "precision")
 
 
 LEARNING_RATES = ("policy_lr", "qf_lr", "vf_lr", "context_lr")
@@ -265,6 +275,15 @@ def check_config(cfg: PEARLConfig) -> None:
         raise ValueError(f"task_supervision_weight must be >= 0, got {cfg.task_supervision_weight}")
     if cfg.encoder_gradient not in ENCODER_GRADIENTS:
         raise ValueError(f"encoder_gradient {cfg.encoder_gradient!r} is not one of {ENCODER_GRADIENTS}")
+    if cfg.mean_without_bottleneck not in MEANS_WITHOUT_BOTTLENECK:
+        raise ValueError(f"mean_without_bottleneck {cfg.mean_without_bottleneck!r} is not one of "
+                         f"{MEANS_WITHOUT_BOTTLENECK}")
+    if cfg.mean_without_bottleneck == "precision" and cfg.use_information_bottleneck:
+        raise ValueError("mean_without_bottleneck='precision' sets z without the information bottleneck (with it z "
+                         "is drawn from the product already), so it needs use_information_bottleneck=false")
+    if cfg.mean_without_bottleneck == "precision" and cfg.encoder != "product":
+        raise ValueError(f"mean_without_bottleneck='precision' weights the product encoder's per-transition factors; "
+                         f"encoder {cfg.encoder!r} has none (it needs encoder='product')")
     if cfg.encoder_gradient == "supervision" and cfg.task_supervision_weight == 0:
         raise ValueError("encoder_gradient='supervision' trains the encoder on the belief supervision alone, so it "
                          "needs task_supervision_weight > 0, got 0")
@@ -425,6 +444,7 @@ class PEARLAgent(torch.nn.Module):
         self.target_vf.load_state_dict(self.vf.state_dict())
         self.latent_size = code
         self.use_ib = cfg.use_information_bottleneck and self.encoder is not None
+        self.weighted_mean = cfg.mean_without_bottleneck == "precision"
         self.task_head: torch.nn.Linear | None = None  # the belief read-out, made by add_task_head
 
     def add_task_head(self, num_features: int, generator: torch.Generator) -> None:
@@ -440,8 +460,8 @@ class PEARLAgent(torch.nn.Module):
     def encode(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Posterior (mu, var) of q(z|c), each (tasks, latent), for context (tasks, n, size): the
         product of the per-transition Gaussians, or without the information bottleneck the mean of
-        their means and var 0."""
-        return self.encoder.posterior(context, self.use_ib)
+        their means (``mean_without_bottleneck``: plain or precision-weighted) and var 0."""
+        return self.encoder.posterior(context, self.use_ib, weighted=self.weighted_mean)
 
     def pi(self, obs, z, structures=None, deterministic=False, generator=None):
         return self.policy(torch.cat([obs, z], dim=1), deterministic=deterministic, generator=generator)

@@ -206,7 +206,7 @@ def goal_report(algo, cfg, rng: np.random.Generator, supervised_steps: int = 200
     print(f"- R² from the posterior mean: the goal's distance {linear_r2(mu.numpy(), np.linalg.norm(goals, axis=1)[:, None]):.2f}, "
           f"its direction (cos, sin) {linear_r2(mu.numpy(), np.c_[np.cos(angle), np.sin(angle)]):.2f}, "
           f"the goal (x, y) {goal_r2:.2f}")
-    if algo.agent.use_ib and cfg.encoder == "product":
+    if cfg.encoder == "product" and (algo.agent.use_ib or algo.agent.weighted_mean):  # z weighs the factors
         with torch.no_grad():
             factor_mu, factor_var = algo.agent.encoder(rows)
         n_eff = effective_transitions(factor_var).numpy()

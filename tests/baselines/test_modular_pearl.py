@@ -10,7 +10,7 @@ from baselines import modular_pearl
 from baselines.modular_pearl import (AnnealStats, ModularPEARL, anneal_step, make_config,
                                      structure_type_mutual_information, temperature_for_rate,
                                      chance_mutual_information)
-from baselines.networks import GraphEnsemble, product_of_categoricals
+from baselines.networks import GraphEnsemble, product_of_categoricals, product_of_gaussians
 
 
 def graph_net(nodes=2, types=2, k=2, seed=0):
@@ -202,6 +202,16 @@ def test_config_family_defaults_and_errors():
         make_config("mtbench/WheelDirGoal-v0", "fast", {"num_node": "2"})
     with pytest.raises(ValueError, match="encoder_gradient is PEARL's .* got 'supervision'"):
         make_config("mtbench/WheelDirGoal-v0", "fast", {"encoder_gradient": "supervision"})
+
+
+def test_its_z_encoder_takes_pearls_precision_weighted_mean():
+    cfg = make_config("mtbench/WheelDirGoal-v0", "smoke", {"use_information_bottleneck": "false",
+                                                         "mean_without_bottleneck": "precision"})
+    agent = modular_pearl.ModularPEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+    context = torch.randn(3, 8, agent.encoder.net.weights[0].shape[1])
+    mu, var = agent.encode(context)
+    torch.testing.assert_close(mu, product_of_gaussians(*agent.encoder(context))[0])
+    assert torch.all(var == 0)
 
 
 @pytest.mark.parametrize("latent", [True, False])

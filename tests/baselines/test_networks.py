@@ -103,3 +103,22 @@ def test_pooled_encoder_combines_transitions():
 
     assert fitted_error(PooledContextEncoder(1, (32, 32), 1, torch.Generator().manual_seed(1))) < 0.1
     assert fitted_error(ContextEncoder(1, (32, 32), 1, torch.Generator().manual_seed(1))) > 0.5
+
+
+def test_the_weighted_mean_without_bottleneck_is_the_products_mean_with_no_variance():
+    enc = ContextEncoder(3, (8,), 2, torch.Generator().manual_seed(0))
+    c = torch.randn(4, 10, 3)
+    factor_mu, factor_var = enc(c)
+    mu, var = enc.posterior(c, False, weighted=True)
+    torch.testing.assert_close(mu, product_of_gaussians(factor_mu, factor_var)[0])
+    assert torch.all(var == 0)  # deterministic, as oyster's z without the bottleneck
+    w = 1.0 / factor_var  # by hand: each factor's mean weighted by its precision
+    torch.testing.assert_close(mu, (w * factor_mu).sum(1) / w.sum(1))
+    assert not torch.allclose(mu, enc.posterior(c, False)[0]), "not the plain mean of the factors' means"
+    torch.testing.assert_close(enc.posterior(c[:, torch.randperm(10)], False, weighted=True)[0], mu)
+
+
+def test_the_pooled_encoder_has_no_factors_to_weight():
+    enc = PooledContextEncoder(3, (8, 8), 2, torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match="pooled encoder .* no precisions to weight by"):
+        enc.posterior(torch.randn(2, 5, 3), False, weighted=True)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.networks import PooledContextEncoder
+from baselines.networks import PooledContextEncoder, product_of_gaussians
 from baselines.pearl import (FAMILY_OVERRIDES, PEARL, PRESETS, Optimizers, PEARLAgent, PEARLConfig, bellman_loss,
                              make_config, policy_loss, supervision_loss, update, value_loss)
 
@@ -159,6 +159,40 @@ def test_a_belief_encoder_learns_from_the_supervision_alone_and_the_critic_still
     with pytest.raises(ValueError, match=r"encoder_gradient 'policy' is not one of \('critic', 'supervision'\)"):
         small_cfg(encoder_gradient="policy")
     assert PEARLConfig().encoder_gradient == "critic"  # PEARL's
+
+
+def test_the_precision_weighted_mean_trains_the_factors_variances_without_a_kl():
+    """mean_without_bottleneck='precision': z is the product's mean, deterministic, with no KL, and the
+    factors' variances (which weight the transitions) learn; oyster's plain mean leaves them untrained."""
+    batch, context = make_batch()
+    targets = torch.eye(3)[torch.arange(len(context)) % 3]
+    grads = {}
+    for mean in ("plain", "precision"):
+        cfg = small_cfg(use_information_bottleneck=False, mean_without_bottleneck=mean, task_supervision_weight=5.0,
+                        encoder_gradient="supervision")
+        agent = PEARLAgent(4, 2, cfg, torch.Generator().manual_seed(0))
+        agent.add_task_head(3, torch.Generator().manual_seed(2))
+        factor_mu, factor_var = agent.encoder(context)
+        mu, var = agent.encode(context)
+        expected_mu = product_of_gaussians(factor_mu, factor_var)[0] if mean == "precision" else factor_mu.mean(1)
+        torch.testing.assert_close(mu, expected_mu)
+        assert torch.all(var == 0)
+        stats = update(agent, Optimizers.create(agent, cfg), cfg, batch, context, torch.Generator().manual_seed(1),
+                       task_features=targets)
+        assert float(stats["loss_kl"]) == 0.0
+        last = agent.encoder.net.weights[-1]  # (1, in, 2 * latent): the factors' means, then their variances
+        grads[mean] = last.grad[..., cfg.latent_size:].abs().sum().item()
+    assert grads["plain"] == 0.0 < grads["precision"]
+
+
+def test_the_precision_weighted_mean_is_refused_where_it_would_do_nothing():
+    with pytest.raises(ValueError, match=r"mean_without_bottleneck 'median' is not one of \('plain', 'precision'\)"):
+        small_cfg(use_information_bottleneck=False, mean_without_bottleneck="median")
+    with pytest.raises(ValueError, match="needs use_information_bottleneck=false"):
+        small_cfg(mean_without_bottleneck="precision")
+    with pytest.raises(ValueError, match="encoder 'pooled' has none"):
+        small_cfg(use_information_bottleneck=False, mean_without_bottleneck="precision", encoder="pooled")
+    assert PEARLConfig().mean_without_bottleneck == "plain"  # oyster's
 
 
 def test_the_pooled_encoder_is_trained_by_the_same_update():
