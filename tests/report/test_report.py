@@ -321,6 +321,9 @@ LATER_FIELDS = {
                       {"old": "pearl", "default": "pearl", "relabelled": "pearl relabel_tasks=4"}),
     "encoder_gradient": ({"belief": {"encoder_gradient": "supervision"}, "default": {"encoder_gradient": "critic"}},
                          {"old": "pearl", "default": "pearl", "belief": "pearl encoder_gradient=supervision"}),
+    "mean_without_bottleneck": ({"weighted": {"mean_without_bottleneck": "precision"},
+                                 "default": {"mean_without_bottleneck": "plain"}},
+                                {"old": "pearl", "default": "pearl", "weighted": "pearl mean_without_bottleneck=precision"}),
 }
 
 
