@@ -93,9 +93,13 @@ class TanhGaussianPolicy(nn.Module):
         return tanh_gaussian(self.heads(h)[0], self.action_size, deterministic, generator)
 
 
+MIN_VARIANCE = 1e-7
+"""The floor under a Gaussian factor's variance (oyster's ``_product_of_gaussians`` clamps at it)."""
+
+
 def product_of_gaussians(mu: torch.Tensor, var: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The posterior of independent Gaussian factors: mu, var of shape (tasks, n, d) -> (tasks, d)."""
-    var = var.clamp(min=1e-7)
+    var = var.clamp(min=MIN_VARIANCE)
     post_var = 1.0 / torch.reciprocal(var).sum(dim=1)
     post_mu = post_var * (mu / var).sum(dim=1)
     return post_mu, post_var
@@ -166,7 +170,7 @@ class PooledContextEncoder(nn.Module):
         params = self.head(features)[0]
         mu = params[:, :self.latent_size]
         if information_bottleneck:
-            return mu, F.softplus(params[:, self.latent_size:]).clamp(min=1e-7)
+            return mu, F.softplus(params[:, self.latent_size:]).clamp(min=MIN_VARIANCE)
         return mu, torch.zeros_like(mu)
 
 

@@ -64,6 +64,7 @@ import numpy as np
 import torch
 
 from baselines import runner, sampler
+from baselines.networks import MIN_VARIANCE
 from baselines.pearl import context_encoder, encoder_input, sample_z
 from mtbench.cli import load_agent
 
@@ -245,7 +246,7 @@ def effective_transitions(var: torch.Tensor) -> torch.Tensor:
     """How many of a context's transitions a product of Gaussian factors listens to, per latent dimension:
     (Σw)² / Σw² with w = 1/var over the context's factors (var of shape (tasks, n, d) -> (tasks, d)); n where
     every factor is as sure as the others, 1 where one outweighs the rest."""
-    w = torch.reciprocal(var.clamp(min=1e-7))
+    w = torch.reciprocal(var.clamp(min=MIN_VARIANCE))  # the floor product_of_gaussians puts under it
     return w.sum(dim=1) ** 2 / (w ** 2).sum(dim=1)
 
 
@@ -261,8 +262,7 @@ def supervised_goal_error(algo, cfg, tasks, rng: np.random.Generator, steps: int
 
     def contexts(rows: np.ndarray) -> torch.Tensor:
         replay = algo.enc_replay.sample([indices[i] for i in rows], cfg.embedding_batch_size, rng)
-        return torch.as_tensor(np.stack([encoder_input({k: v[j] for k, v in replay.items()},
-                                                       cfg.use_next_obs_in_context) for j in range(len(rows))]))
+        return torch.as_tensor(encoder_input(replay, cfg.use_next_obs_in_context))  # (rows, n, width)
 
     seed = int(rng.integers(2**31))
     width = algo.agent.encoder.net.weights[0].shape[1]
