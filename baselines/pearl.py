@@ -196,7 +196,8 @@ class PEARLConfig:
     (``reports/yardstick/probes/posterior_mean.py``). ``use_information_bottleneck=False`` has no KL to do it: on
     three seeds there the score holds 0.92-0.94 from iteration 160 to the end (0.93-0.94 at 359). It does not
     serve 'goal' tasks: on WheelGoal the product of Gaussians listens to a few transitions of each context, and the
-    plain mean that replaces it loses the goal (0.15 against 0.35 at ``fast``; baselines/README.md)."""
+    plain mean that replaces it loses the goal (0.15 against 0.35 at ``fast``; baselines/README.md);
+    ``mean_without_bottleneck='precision'`` keeps the product's weighting without the KL."""
     encoder: str = "product"
     """Not oyster's ('product' is PEARL): the form of q(z|c). 'product': one Gaussian factor per transition, their
     product (PEARL's ``ContextEncoder``). 'pooled': a deep set, the mean of per-transition features then an MLP
@@ -210,7 +211,9 @@ class PEARLConfig:
     product does on 'goal' tasks, where it listens to a few transitions of each context (a median 8.6 of 64 on
     WheelGoal; the goal's R² over replay contexts 0.97 from the product's mean, 0.24 from the plain mean), and drops
     what declines on 'dir' tasks at ``long`` (the KL shrinking the code). Needs the bottleneck off and
-    ``encoder='product'`` (the pooled encoder has no factors to weight)."""
+    ``encoder='product'`` (the pooled encoder has no factors to weight). With the belief encoder on WheelGoal at
+    ``fast`` it gets back half of what the plain mean loses (0.25 against 0.15; the bottleneck 0.35): the weighting
+    returns (goal R² 0.94-0.96 over replay contexts), the goals of new tasks less (baselines/README.md)."""
 
     def __post_init__(self):
         check_config(self)
