@@ -26,8 +26,8 @@ contexts hold the goal at all: with the original reward (−‖p′ − g‖) th
 solution of the context's own transitions, given their next positions (the first two observation
 entries, as in the Point and Wheel families).
 
-Where the run's posterior is a product of Gaussian factors (PEARL's, with the information bottleneck),
-how it weighs the transitions: each latent dimension's effective number of transitions (Σw)²/Σw²,
+Where the run's z weighs Gaussian factors by their precision (PEARL's product, with the information
+bottleneck, or its mean without it, ``mean_without_bottleneck='precision'``), how it weighs the transitions: each latent dimension's effective number of transitions (Σw)²/Σw²,
 w = 1/var (the context's size if the factors are equally sure, 1 if one outweighs the rest), and
 the goal's R² from the product's mean against the plain mean of the same factors' means (what the
 run would read without the bottleneck's weighting).
