@@ -22,7 +22,7 @@ What differs from PEARL, and nothing else:
 - PEARL's encoder fields (``latent_size``, ``encoder_size``, ``context_lr``, ``kl_lambda``,
   ``embedding_batch_size``, ``embedding_mini_batch_size``, ``use_information_bottleneck``,
   ``use_next_obs_in_context``, ``num_exp_traj_eval``, ``task_supervision_weight``, and ``prior_actions``
-  and ``prior_action_hold``, since no code comes from a prior, ``relabel_tasks``, which relabels contexts, ``encoder_gradient`` and ``mean_without_bottleneck``) stay in the config, because the config is
+  and ``prior_action_hold``, since no code comes from a prior, ``relabel_tasks`` and ``relabel_types``, which relabel contexts, ``encoder_gradient`` and ``mean_without_bottleneck``) stay in the config, because the config is
   PEARL's, and do nothing here; ``--set`` refuses them, so no run can look as if it had varied
   one.
 """
@@ -47,7 +47,8 @@ class KnownTaskSACConfig(PEARLConfig):
 ENCODER_FIELDS = ("latent_size", "encoder_size", "context_lr", "kl_lambda", "embedding_batch_size",
                   "embedding_mini_batch_size", "use_information_bottleneck", "use_next_obs_in_context",
                   "num_exp_traj_eval", "task_supervision_weight", "prior_actions",
-                  "prior_action_hold", "encoder", "relabel_tasks", "encoder_gradient", "mean_without_bottleneck")
+                  "prior_action_hold", "encoder", "relabel_tasks", "relabel_types", "encoder_gradient",
+                  "mean_without_bottleneck")
 
 
 def make_config(env_id: str, preset: str = "paper", overrides: dict[str, str] | None = None) -> KnownTaskSACConfig:

@@ -181,6 +181,13 @@ class PEARLConfig:
     relabels PEARL's batches to goals the agent reached; here to goals of the task distribution, so the encoder
     and critic see as many tasks as gradient steps draw without any more collection. Diagnostic: it asks whether
     the train split's size limits task inference. Belief supervision, if on, targets the new task's features."""
+    relabel_types: str = "same"
+    """Not oyster's ('same' keeps ``relabel_tasks`` as above): the type a relabelled task gets. 'same': the drawn
+    train task's own. 'any': one drawn uniformly over the train types, whatever the source task's, so the same
+    transitions come with rewards of either type (Generalized Hindsight, Li et al. 2020, relabels to any task of the
+    family). On a family of several types the source's type shows in its transitions themselves (posterior episodes
+    act as the policy believes the task to be); under 'any' the rewards are the only evidence of the type, so an
+    encoder learning the type has to read it from them. It needs ``relabel_tasks`` > 0 and several train types."""
     encoder_gradient: str = "critic"
     """Not oyster's ('critic' is PEARL): what trains the encoder besides the KL. 'critic': the Bellman loss, through
     z into the Q functions (PEARL; plus the belief supervision where ``task_supervision_weight`` > 0). 'supervision':
@@ -226,6 +233,7 @@ PRIOR_ACTIONS = ("policy", "uniform")
 ENCODERS = ("product", "pooled")
 ENCODER_GRADIENTS = ("critic", "supervision")
 MEANS_WITHOUT_BOTTLENECK = ("plain", "precision")
+RELABEL_TYPES = ("same", "any")
 
 
 LEARNING_RATES = ("policy_lr", "qf_lr", "vf_lr", "context_lr")
@@ -276,6 +284,11 @@ def check_config(cfg: PEARLConfig) -> None:
                          f"max_path_length ({cfg.max_path_length})")
     if not 0 <= cfg.relabel_tasks <= cfg.meta_batch:
         raise ValueError(f"relabel_tasks must be between 0 and meta_batch ({cfg.meta_batch}), got {cfg.relabel_tasks}")
+    if cfg.relabel_types not in RELABEL_TYPES:
+        raise ValueError(f"relabel_types {cfg.relabel_types!r} is not one of {RELABEL_TYPES}")
+    if cfg.relabel_types != "same" and cfg.relabel_tasks == 0:
+        raise ValueError(f"relabel_types={cfg.relabel_types!r} chooses the type of relabelled tasks, and "
+                         f"relabel_tasks is 0 (none are relabelled); set relabel_tasks > 0 or leave relabel_types 'same'")
     if cfg.task_supervision_weight < 0:
         raise ValueError(f"task_supervision_weight must be >= 0, got {cfg.task_supervision_weight}")
     if cfg.encoder_gradient not in ENCODER_GRADIENTS:
@@ -679,6 +692,9 @@ class PEARL:
             except NotImplementedError as error:
                 raise ValueError(f"relabel_tasks={cfg.relabel_tasks} needs an id whose rewards can be relabelled; "
                                  f"{env_id} cannot: {error}") from None
+            if cfg.relabel_types == "any" and len(self.dist.train_types) < 2:
+                raise ValueError(f"relabel_types='any' relabels tasks across types, and {env_id} trains on one type "
+                                 f"{self.dist.train_types}; use relabel_types='same'")
         self.train_tasks, self.test_tasks = self.dist.train_tasks, self.dist.test_tasks
         evaluated = cfg.num_eval_tasks or len(self.test_tasks)
         self.eval_test_tasks = self.test_tasks[:evaluated]
@@ -825,11 +841,16 @@ class PEARL:
 
     def relabel(self, tasks: list, inputs: dict) -> list:
         """Relabel the last ``relabel_tasks`` entries of a meta-batch in place (``PEARLConfig.relabel_tasks``):
-        each to a new task of its type, drawn after the batch and context from ``self.rng``; returns the step's tasks."""
+        each to a new task of its type (``relabel_types='same'``) or of a type drawn uniformly ('any'), drawn after
+        the batch and context from ``self.rng``; returns the step's tasks."""
         k = self.cfg.relabel_tasks
         types = self.dist.train_types
         drawn = self.dist.sample(k * len(types), seed=self.rng)  # round-robin over the types: k of each
-        new = [drawn[j * len(types) + types.index(t.type)] for j, t in enumerate(tasks[-k:])]
+        if self.cfg.relabel_types == "same":
+            slots = [types.index(t.type) for t in tasks[-k:]]
+        else:
+            slots = self.rng.integers(0, len(types), k).tolist()
+        new = [drawn[j * len(types) + slot] for j, slot in enumerate(slots)]
         for part in (inputs["batch"], inputs["context"]):
             rewards = self.relabel_env.relabel_rewards(new, part["obs"][-k:], part["actions"][-k:], part["next_obs"][-k:])
             part["rewards"][-k:] = rewards[..., None]

@@ -415,7 +415,8 @@ NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent", "devic
 # the field existed): a run that lacks one is compared as if it had that value, so a run that sets it to
 # anything else is another agent even when every run that has the field agrees on it.
 RAN_WITH = {"prior_actions": "policy", "prior_action_hold": 1, "task_supervision_weight": 0.0, "encoder": "product",
-            "num_train_tasks": 0, "relabel_tasks": 0, "encoder_gradient": "critic", "mean_without_bottleneck": "plain"}
+            "num_train_tasks": 0, "relabel_tasks": 0, "encoder_gradient": "critic", "mean_without_bottleneck": "plain",
+            "relabel_types": "same"}
 
 
 def _name_variants(runs: list[RunData]) -> None:

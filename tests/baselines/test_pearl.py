@@ -254,6 +254,48 @@ def test_relabelled_tasks_get_new_tasks_of_their_type_and_rewards_recomputed_for
         plain.close()
 
 
+def test_relabelling_across_types_draws_the_new_type_whatever_the_sources_and_rewards_follow_it():
+    env_id = "mtbench/PointDirGoal-v0"
+    over = {"relabel_tasks": "2", "task_supervision_weight": "1", "meta_batch": "4"}
+    algo = PEARL(env_id, make_config(env_id, "smoke", {**over, "relabel_types": "any"}), seed=0)
+    same = PEARL(env_id, make_config(env_id, "smoke", over), seed=0)
+    try:
+        algo.initial_collection()
+        same.initial_collection()
+        indices = [0, 1, 2, 3]  # the relabelled entries' sources: train task 2 ('dir') and 3 ('goal')
+        seen = set()
+        for _ in range(24):
+            got, kept = algo.step_inputs(indices), same.step_inputs(indices)
+            for j in (2, 3):
+                source, f = algo.train_tasks[indices[j]], got["task_features"][j]
+                new_type = algo.dist.types[int(np.argmax(f[:2]))]
+                seen.add((source.type, new_type))
+                assert kept["task_features"][j][:2].tolist() == same.dist.task_features(source)[:2].tolist()
+                for part in ("batch", "context"):
+                    obs, next_obs, rewards = got[part]["obs"][j], got[part]["next_obs"][j], got[part]["rewards"][j, :, 0]
+                    if new_type == "goal":
+                        expected = -np.linalg.norm(next_obs - f[4:6], axis=1)
+                    else:
+                        expected = (next_obs - obs) @ f[2:4] / algo.relabel_env.dt
+                    np.testing.assert_allclose(rewards, expected, atol=1e-4)
+        # Every source type was relabelled to every type; 'same' kept each source's type throughout.
+        assert seen == {("dir", "dir"), ("dir", "goal"), ("goal", "dir"), ("goal", "goal")}
+    finally:
+        algo.close()
+        same.close()
+
+
+def test_relabel_types_errors():
+    with pytest.raises(ValueError, match=r"relabel_types 'other' is not one of \('same', 'any'\)"):
+        make_config("mtbench/PointDirGoal-v0", "smoke", {"relabel_types": "other"})
+    with pytest.raises(ValueError, match=r"relabel_types='any' chooses the type of relabelled tasks, and relabel_tasks is 0"):
+        make_config("mtbench/PointDirGoal-v0", "smoke", {"relabel_types": "any"})
+    cfg = make_config("mtbench/PointGoal-v0", "smoke", {"relabel_types": "any", "relabel_tasks": "1"})
+    with pytest.raises(ValueError, match=r"relabel_types='any' relabels tasks across types, and mtbench/PointGoal-v0 "
+                                         r"trains on one type \('goal',\)"):
+        PEARL("mtbench/PointGoal-v0", cfg, seed=0)
+
+
 def test_relabelling_needs_relabellable_rewards_and_at_most_a_meta_batch():
     with pytest.raises(ValueError, match=r"relabel_tasks must be between 0 and meta_batch \(16\), got 17"):
         make_config("mtbench/PointGoal-v0", "smoke", {"relabel_tasks": "17", "meta_batch": "16"})

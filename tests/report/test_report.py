@@ -324,6 +324,8 @@ LATER_FIELDS = {
     "mean_without_bottleneck": ({"weighted": {"mean_without_bottleneck": "precision"},
                                  "default": {"mean_without_bottleneck": "plain"}},
                                 {"old": "pearl", "default": "pearl", "weighted": "pearl mean_without_bottleneck=precision"}),
+    "relabel_types": ({"across": {"relabel_types": "any"}, "default": {"relabel_types": "same"}},
+                      {"old": "pearl", "default": "pearl", "across": "pearl relabel_types=any"}),
 }
 
 
