@@ -221,8 +221,8 @@ class PEARLConfig:
     ``encoder='product'`` (the pooled encoder has no factors to weight). With the belief encoder on WheelGoal at
     ``fast`` it gets back half of what the plain mean loses (0.25 against 0.15; the bottleneck 0.35): the weighting
     returns (goal R² 0.94-0.96 over replay contexts), the goals of new tasks less; at 2× ``fast`` it is level with
-    the bottleneck (0.43 against 0.45). On WheelDir at ``long`` (one seed)
-    it does not decline: 0.95-0.96 from iteration 160 to the end (baselines/README.md)."""
+    the bottleneck (0.43 against 0.45), and at ``long`` just behind it (0.58 against 0.63, overlapping). On WheelDir
+    at ``long`` (two seeds) it does not decline: 0.95-0.96 from iteration 120-160 to the end (baselines/README.md)."""
 
     def __post_init__(self):
         check_config(self)
