@@ -222,7 +222,8 @@ class PEARLConfig:
     ``fast`` it gets back half of what the plain mean loses (0.25 against 0.15; the bottleneck 0.35): the weighting
     returns (goal R² 0.94-0.96 over replay contexts), the goals of new tasks less; at 2× ``fast`` it is level with
     the bottleneck (0.43 against 0.45), and at ``long`` just behind it (0.58 against 0.63, overlapping). On WheelDir
-    at ``long`` (two seeds) it does not decline: 0.95-0.96 from iteration 120-160 to the end (baselines/README.md)."""
+    at ``long`` (three seeds) it does not decline: 0.94-0.96 from iteration 120-160 to the end, level with the plain
+    mean (0.949 against 0.946, overlapping; baselines/README.md)."""
 
     def __post_init__(self):
         check_config(self)
