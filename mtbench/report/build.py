@@ -462,8 +462,15 @@ def filmstrips(runs: list[RunData], out: Path) -> list[Block]:
                          "one replay of the meta-test protocol from each run's last checkpoint, with its own seeds "
                          "(not the evaluation's episodes, so its returns are another sample). The videos of the "
                          "whole adaptation runs are in each run folder's render/.")]
+    used: set[str] = set()
     for k, run, strip in shown:
-        name = f"figures/filmstrip_r{k}_{strip.path.name}"
+        # Named by the run's folder, not its place in the list, so a report regenerated with one run
+        # more keeps every other figure's file name (and a committed report's diff stays small).
+        stem = re.sub(r"[^A-Za-z0-9._-]", "_", run.path.name)
+        name = f"figures/filmstrip_{stem}_{strip.path.name}"
+        if name in used:  # two folders of one name under different roots
+            name = f"figures/filmstrip_{stem}_r{k}_{strip.path.name}"
+        used.add(name)
         shutil.copyfile(strip.path, out / name)
         blocks.append(Block("figure", f"{run.label}, seed {run.seed} ({run.path.name}): {strip.title}. "
                                       f"Video: {run.path.name}/render/{strip.video}.", path=name))

@@ -35,7 +35,7 @@ def test_a_rendered_run_s_filmstrips_are_embedded_and_a_run_without_has_none(tmp
     text = make_report([root], out).read_text()
     assert "## Filmstrips" in text
     for i in (0, 1):
-        name = f"figures/filmstrip_r0_test{i}_dir_filmstrip.png"
+        name = f"figures/filmstrip_pearl-s0_test{i}_dir_filmstrip.png"
         assert f"({name})" in text and f"test task {i} (dir: direction 0.50 rad)" in text
         assert f"pearl-s0/render/test{i}_dir.mp4" in text
         png = (folder / f"test{i}_dir_filmstrip.png").read_bytes()
@@ -56,5 +56,25 @@ def test_a_corrupt_index_or_a_missing_file_costs_only_those_filmstrips(tmp_path)
     messages = [str(w.message) for w in caught if issubclass(w.category, SkippedRun)]
     assert any("pearl-s0" in m and "names missing files ['test1_dir_filmstrip.png']" in m for m in messages), messages
     assert any("pearl-s1" in m and "render/render.json is corrupt" in m for m in messages), messages
-    assert "filmstrip_r0_test0_dir_filmstrip.png" in text and "test1_dir_filmstrip" not in text
+    assert "filmstrip_pearl-s0_test0_dir_filmstrip.png" in text and "test1_dir_filmstrip" not in text
     assert "| WheelDirGoal-v0 [balanced] | pearl | all | 2 |" in text, "both runs are still scored"
+
+
+def test_filmstrip_names_follow_the_run_folder_so_a_new_run_renames_none(tmp_path):
+    root = tmp_path / "runs"
+    write_render(write_run(root, "pearl-s1", seed=1), tasks=(0,))
+    before = make_report([root], tmp_path / "one").read_text()
+    write_render(write_run(root, "pearl-s0"), tasks=(0,))  # sorts first: its list index would be 0
+    after = make_report([root], tmp_path / "two").read_text()
+    kept = "figures/filmstrip_pearl-s1_test0_dir_filmstrip.png"
+    assert f"({kept})" in before and f"({kept})" in after
+    assert "(figures/filmstrip_pearl-s0_test0_dir_filmstrip.png)" in after
+
+
+def test_two_rendered_runs_of_one_folder_name_get_two_files(tmp_path):
+    for parent, seed in (("a", 0), ("b", 1)):
+        write_render(write_run(tmp_path / parent, "pearl-s0", seed=seed), tasks=(0,))
+    out = tmp_path / "out"
+    text = make_report([tmp_path / "a", tmp_path / "b"], out).read_text()
+    strips = sorted(p.name for p in (out / "figures").glob("filmstrip_*"))
+    assert len(strips) == 2 and all(f"(figures/{n})" in text for n in strips), strips
