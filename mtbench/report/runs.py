@@ -416,7 +416,7 @@ NOT_VARIANT = {"num_threads", "checkpoint_every", "eval_every", "latent", "devic
 # anything else is another agent even when every run that has the field agrees on it.
 RAN_WITH = {"prior_actions": "policy", "prior_action_hold": 1, "task_supervision_weight": 0.0, "encoder": "product",
             "num_train_tasks": 0, "relabel_tasks": 0, "encoder_gradient": "critic", "mean_without_bottleneck": "plain",
-            "relabel_types": "same"}
+            "relabel_types": "same", "allow_tf32": False}  # TF32 is CUDA's; no run before the field had it on
 
 
 def _name_variants(runs: list[RunData]) -> None:
@@ -472,11 +472,12 @@ def _name_variants(runs: list[RunData]) -> None:
                 run.variant = " ".join(named)
 
 
-def _identity(run: RunData, fields: set[str]) -> str:
+def _identity(run: RunData, fields: set[str], task_keys: set[str]) -> str:
     """What makes ``run`` the agent it is over ``fields``: its config there (RAN_WITH's value where it lacks a
-    field added later) and its tasks."""
+    field added later) and its tasks over ``task_keys`` (those both compared runs record: an older run that
+    does not say what it trained on is not thereby another agent, as in :func:`_name_variants`)."""
     config = {k: run.config.get(k, RAN_WITH.get(k)) for k in sorted(fields - NOT_VARIANT)}
-    return repr((config, sorted(run.tasks.items())))
+    return repr((config, sorted((k, v) for k, v in run.tasks.items() if k in task_keys)))
 
 
 def _preset_partitions(group: list[RunData]) -> dict[str, set[str]]:
@@ -491,8 +492,9 @@ def _preset_partitions(group: list[RunData]) -> dict[str, set[str]]:
 
     for i, a in enumerate(group):
         for b in group[i + 1:]:
-            if root(a.preset) != root(b.preset) and _identity(a, set(a.config) | set(b.config)) == _identity(
-                    b, set(a.config) | set(b.config)):
+            fields = set(a.config) | set(b.config)
+            task_keys = (set(a.tasks) & set(b.tasks)) | ({"diagnostic"} & (set(a.tasks) | set(b.tasks)))
+            if root(a.preset) != root(b.preset) and _identity(a, fields, task_keys) == _identity(b, fields, task_keys):
                 parent[root(b.preset)] = root(a.preset)
     joined: dict[str, set[str]] = {}
     for preset in parent:

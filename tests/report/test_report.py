@@ -176,6 +176,19 @@ def test_runs_of_two_presets_with_one_config_are_seeds_of_one_agent(tmp_path):
     assert "| pearl [fast/long] | all | 2 |" in text
 
 
+def test_a_run_resumed_before_a_field_existed_joins_a_later_long_run_as_a_seed(tmp_path):
+    """The committed HalfCheetah bound: seed 0 is ``fast`` resumed to 360 iterations before ``allow_tf32``
+    existed, seed 1 ``--preset long`` after; one agent, two seeds."""
+    root = tmp_path / "runs"
+    write_run(root, "resumed", config={"num_iterations": 360})
+    write_run(root, "long", seed=1, preset="long", config={"num_iterations": 360, "allow_tf32": False},
+              top={"tasks": {"trained": "train 0-1"}})  # recorded from then on; the resumed run does not say
+    write_run(root, "other", seed=2, preset="long", config={"num_iterations": 360, "allow_tf32": False},
+              top={"tasks": {"trained": "test 0"}})  # trained elsewhere: another agent
+    labels = {r.path.name: r.label for r in load_runs([root])}
+    assert labels["resumed"] == labels["long"] and labels["other"] != labels["long"], labels
+
+
 def test_a_field_added_after_some_runs_does_not_split_their_agent(tmp_path):
     root = tmp_path / "runs"
     write_run(root, "old", seed=0)
@@ -326,6 +339,8 @@ LATER_FIELDS = {
                                 {"old": "pearl", "default": "pearl", "weighted": "pearl mean_without_bottleneck=precision"}),
     "relabel_types": ({"across": {"relabel_types": "any"}, "default": {"relabel_types": "same"}},
                       {"old": "pearl", "default": "pearl", "across": "pearl relabel_types=any"}),
+    "allow_tf32": ({"tf32": {"allow_tf32": True}, "default": {"allow_tf32": False}},
+                   {"old": "pearl", "default": "pearl", "tf32": "pearl allow_tf32=True"}),
 }
 
 
