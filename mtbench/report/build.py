@@ -44,15 +44,17 @@ def group(runs: list[RunData]) -> figures.Groups:
 
 
 # ---------------------------------------------------------------------------------------- scores
-def score_matrix(runs: list[RunData], task_type: str | None) -> tuple[np.ndarray, str]:
+def score_matrix(runs: list[RunData], task_type: str | None, late: bool = False) -> tuple[np.ndarray, str]:
     """(seeds, test tasks) final returns at each run's last evaluation, and how they are normalised:
     "oracle" (per task with its oracle and random returns, where every run has references), "learned"
     (per task type with the learned reference, where every run has one and none an oracle) or ""
-    (raw returns). ``task_type`` None takes every test task."""
+    (raw returns). ``task_type`` None takes every test task. ``late``: each task's mean over the
+    evaluations in the last tenth of training (:func:`figures.late_records`) instead of the last one."""
     scale = figures.scale_of(runs)
+    records = figures.late_records if late else figures.final_records
     rows = []
     for run in runs:
-        recs = [r for r in figures.final_records(run) if task_type is None or r["task_type"] == task_type]
+        recs = [r for r in records(run) if task_type is None or r["task_type"] == task_type]
         values = [r["final_return"] for r in recs]
         if scale == "oracle":
             refs = {t["task_index"]: t for t in run.references["tasks"]}
@@ -161,13 +163,14 @@ def _is_reference_source(runs: list[RunData]) -> bool:
     return all(r.learned and r.path.name in r.learned["provenance"]["runs"] for r in runs)
 
 
-def _pair_scores(ub: list[RunData], agent: list[RunData], task_type: str | None) -> tuple[np.ndarray, np.ndarray, str]:
+def _pair_scores(ub: list[RunData], agent: list[RunData], task_type: str | None,
+                 late: bool = False) -> tuple[np.ndarray, np.ndarray, str]:
     """The two agents' score matrices on one scale (raw returns for both where their normalisations differ)."""
-    x, sx = score_matrix(ub, task_type)
-    y, sy = score_matrix(agent, task_type)
+    x, sx = score_matrix(ub, task_type, late)
+    y, sy = score_matrix(agent, task_type, late)
     if sx != sy:
-        x, _ = score_matrix([_raw(r) for r in ub], task_type)
-        y, _ = score_matrix([_raw(r) for r in agent], task_type)
+        x, _ = score_matrix([_raw(r) for r in ub], task_type, late)
+        y, _ = score_matrix([_raw(r) for r in agent], task_type, late)
         sx = ""
     return x, y, sx
 
@@ -177,6 +180,10 @@ def inference_gap(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | 
     if len(x) < 2 or len(y) < 2:
         return None
     return bootstrap_difference_ci(x, y, iqm)
+
+
+def _gap_cell(gap: tuple[float, float, float] | None, x: np.ndarray, y: np.ndarray) -> str:
+    return f"{iqm(x) - iqm(y):.3f} (one seed: no interval)" if gap is None else f"{gap[0]:.3f} [{gap[1]:.3f}, {gap[2]:.3f}]"
 
 
 def _budget(runs: list[RunData]) -> tuple[int, ...]:
@@ -276,9 +283,7 @@ def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
                             text.append(_not_compared(setting, ub_label, ub, agent, by_label[agent]))
                         continue
                     x, y, scale = _pair_scores(ub, by_label[agent], task_type)
-                    gap = inference_gap(x, y)
-                    gap_cell = (f"{iqm(x) - iqm(y):.3f} (one seed: no interval)" if gap is None
-                                else f"{gap[0]:.3f} [{gap[1]:.3f}, {gap[2]:.3f}]")
+                    gap_cell = _gap_cell(inference_gap(x, y), x, y)
                     if _budget(ub) != _budget(by_label[agent]):
                         gap_cell += " (budgets differ)"
                     rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
@@ -288,6 +293,59 @@ def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
         return None, []
     header = ("setting", "task type", "normalised", "upper bound IQM [95% CI]", "agent", "seeds (bound / agent)",
               "gradient steps (bound / agent)", "agent IQM [95% CI]", "inference gap = bound − agent [95% CI]")
+    return Block("table", header=header, rows=tuple(rows)), text
+
+
+DETECTED = {"gap": "a gap", "none": "no detectable gap", "above": "the agent above the upper bound"}
+
+
+def _detectable(gap: tuple[float, float, float] | None) -> str:
+    """'gap', 'none' (the interval contains 0), 'above' (the agent above the bound) or '' (one seed)."""
+    if gap is None:
+        return ""
+    return "none" if gap[1] <= 0 <= gap[2] else ("gap" if gap[1] > 0 else "above")
+
+
+def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
+    """The yardstick's compared rows read on each (seed, test task)'s mean over the evaluations of the last tenth
+    of training (:func:`figures.late_iterations`) beside the final-evaluation gap, and a sentence for each row
+    whose two readings differ on whether a gap is detectable. A final evaluation is one draw of a noisy curve:
+    a run whose inference flips now and then can land its last evaluation on a flip, or miss all of them."""
+    rows, text = [], []
+    for setting, by_label in groups.items():
+        bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
+        others = [label for label, runs in by_label.items() if not runs[0].is_upper_bound]
+        for ub_label, agents in _pairs(by_label, bounds, others).items():
+            ub = by_label[ub_label]
+            named = f"{ub_label}: " if len(bounds) > 1 else ""
+            types = ub[0].types()
+            for agent in agents:
+                runs = by_label[agent]
+                if not same_tasks(ub, runs):
+                    continue
+                n_ub, n_agent = ({len(figures.late_iterations(r)) for r in rs} for rs in (ub, runs))
+                for task_type in [None, *types] if len(types) > 1 else [None]:
+                    x, y, scale = _pair_scores(ub, runs, task_type, late=True)
+                    fx, fy, _ = _pair_scores(ub, runs, task_type)
+                    late, final = inference_gap(x, y), inference_gap(fx, fy)
+                    late_cell = _gap_cell(late, x, y) + (" (budgets differ)" if _budget(ub) != _budget(runs) else "")
+                    final_cell = _gap_cell(final, fx, fy)
+                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], agent,
+                                 f"{_steps(tuple(sorted(n_ub)))} / {_steps(tuple(sorted(n_agent)))}",
+                                 named + _ci(x, iqm), _ci(y, iqm), late_cell, final_cell))
+                    a, b = _detectable(final), _detectable(late)
+                    if a and b and a != b:
+                        where = f"On {setting}, all test tasks" if task_type is None else f"On {setting} '{task_type}'"
+                        text.append(f"{where}, {agent}: the final evaluation shows {DETECTED[a]} ({final_cell}), "
+                                    f"the mean over the last {figures.LATE:.0%} of training {DETECTED[b]} ({late_cell}). The final "
+                                    "score is one evaluation of a noisy curve; the learning curves show which reading "
+                                    "is typical.")
+    if not rows:
+        return None, []
+    late = f"last {figures.LATE:.0%}"
+    header = ("setting", "task type", "normalised", "agent", "evaluations averaged (bound / agent)",
+              f"upper bound, {late} IQM [95% CI]", f"agent, {late} IQM [95% CI]",
+              f"gap over the {late} [95% CI]", "final-evaluation gap [95% CI]")
     return Block("table", header=header, rows=tuple(rows)), text
 
 
@@ -555,6 +613,16 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                               "reference line, not as adaptation."),
                    table]
         blocks += [Block("p", text) for text in gap_text]
+        late, late_text = late_yardstick(groups)
+        if late is not None:
+            blocks += [Block("h2", f"The inference gap over the last {figures.LATE:.0%} of training"),
+                       Block("p", f"The same pairs, each (seed, test task) scored by its mean over the evaluations "
+                                  f"in the last {figures.LATE:.0%} of the run's iterations instead of the last "
+                                  "evaluation alone (18 evaluations of a 360-iteration run that evaluates every "
+                                  "second iteration). The final gap is the yardstick's; this one says whether it is "
+                                  "typical of the end of training or one evaluation's luck."),
+                       late]
+            blocks += [Block("p", text) for text in late_text]
     blocks.append(Block("h2", "Findings"))
     blocks += [Block("p", text) for text in findings(groups)]
     blocks += [Block("h2", "Final performance"), final_table(groups)]

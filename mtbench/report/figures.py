@@ -217,6 +217,33 @@ def final_records(run: RunData, split: str = "test") -> list[dict]:
     return sorted((r for r in run.evals if r["iteration"] == last and r["split"] == split), key=lambda r: r["task_index"])
 
 
+LATE = 0.1  # the late-training window: the last tenth of a run's iterations
+
+
+def late_iterations(run: RunData) -> list[int]:
+    """The evaluated iterations in the last ``LATE`` of the run's iterations (at least the last one): with
+    ``eval_every`` 2, the last 18 evaluations of a 360-iteration run."""
+    last = max(r["iteration"] for r in run.evals)
+    first = last + 1 - max(1, round(LATE * (last + 1)))
+    return sorted({r["iteration"] for r in run.evals if r["iteration"] >= first})
+
+
+def late_records(run: RunData, split: str = "test") -> list[dict]:
+    """One record per test task, as :func:`final_records`, whose ``final_return`` is the task's mean final
+    return over the evaluations of :func:`late_iterations`."""
+    window = set(late_iterations(run))
+    by_task: dict[int, list[dict]] = {}
+    for r in run.evals:
+        if r["iteration"] in window and r["split"] == split:
+            by_task.setdefault(r["task_index"], []).append(r)
+    counts = {len(recs) for recs in by_task.values()}
+    if len(counts) > 1:
+        raise ValueError(f"{run.path}: test tasks evaluated a different number of times in the last "
+                         f"{LATE:.0%} of iterations {sorted(window)}: {sorted(counts)}")
+    return [{**recs[-1], "final_return": float(np.mean([r["final_return"] for r in recs]))}
+            for _, recs in sorted(by_task.items())]
+
+
 def adaptation(groups: Groups, path: Path) -> str:
     colors = agent_colors(groups)
     fig, axes = _grid(len(groups), "Adaptation at meta-test: return per context episode")

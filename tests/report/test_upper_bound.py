@@ -1,12 +1,14 @@
 """Known-task SAC in the report: its label, the flat adaptation note, and the yardstick table (the inference gap)."""
 
+import json
 import re
 
 import numpy as np
 import pytest
 
 from mtbench.report import load_runs, make_report
-from mtbench.report.build import group, score_matrix, yardstick
+from mtbench.report.build import group, late_yardstick, score_matrix, yardstick
+from mtbench.report.figures import late_iterations
 from mtbench.report.stats import bootstrap_difference_ci
 from tests.report.test_report import write_run
 
@@ -183,3 +185,72 @@ def test_a_setting_with_only_the_upper_bound_gets_its_row(tmp_path):
     table, text = yardstick(group(load_runs([root])))
     assert [row[4] for row in table.rows] == ["(no other agent)"] * 3 and text == []
     np.testing.assert_allclose(float(table.rows[0][3].split()[0]), 0.9, atol=0.02)
+
+
+def _set_final_returns(run, to, iterations):
+    """Set every test task's final return at the run's evaluated ``iterations`` (negative: from the end) to ``to``."""
+    recs = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
+    evaluated = sorted({r["iteration"] for r in recs})
+    chosen = {evaluated[i] for i in iterations}
+    for r in recs:
+        if r["iteration"] in chosen and r["split"] == "test":
+            r["final_return"] = to
+    (run / "eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    return run
+
+
+def test_the_late_window_is_the_last_tenth_of_the_iterations(tmp_path):
+    short = load_runs([write_run(tmp_path / "a", "pearl-s0", iterations=4)])[0]
+    long = load_runs([write_run(tmp_path / "b", "pearl-s0", iterations=30)])[0]
+    assert late_iterations(short) == [3] and late_iterations(long) == [27, 28, 29]
+
+
+def test_late_scores_are_each_tasks_mean_over_the_window(tmp_path):
+    run = write_run(tmp_path / "runs", "pearl-s0", level=0.6, iterations=30)
+    recs = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
+    by_task = {}
+    for r in recs:
+        if r["iteration"] >= 27 and r["split"] == "test":
+            by_task.setdefault(r["task_index"], []).append(r["final_return"] / 100)  # oracle 100, random 0
+    late, scale = score_matrix(load_runs([run]), None, late=True)
+    assert scale == "oracle" and all(len(v) == 3 for v in by_task.values())
+    np.testing.assert_allclose(late[0], [np.mean(v) for _, v in sorted(by_task.items())])
+    final, _ = score_matrix(load_runs([run]), None)
+    assert not np.allclose(late, final)
+
+
+def test_late_window_with_unequal_evaluations_is_an_error(tmp_path):
+    run = write_run(tmp_path / "runs", "pearl-s0", iterations=30)
+    lines = (run / "eval.jsonl").read_text().splitlines()
+    dropped = next(i for i, line in enumerate(lines) if json.loads(line)["iteration"] == 28)
+    (run / "eval.jsonl").write_text("".join(line + "\n" for i, line in enumerate(lines) if i != dropped))
+    with pytest.raises(ValueError, match="evaluated a different number of times"):
+        score_matrix(load_runs([run]), None, late=True)
+
+
+def test_a_final_evaluation_on_a_flip_is_told_apart_from_the_late_window(tmp_path):
+    """The late table shows the yardstick's final gap beside the late one, and says so where only one of them
+    is detectable: an agent whose last evaluation alone matches the bound, or alone falls on a flip."""
+    root = tmp_path / "runs"
+    for seed in range(3):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=30)
+        _set_final_returns(write_run(root, f"pearl-s{seed}", seed=seed, level=0.9, iterations=30), 0.0, [-1])
+    groups = group(load_runs([root]))
+    table, text = late_yardstick(groups)
+    final_table, _ = yardstick(groups)
+    assert [(r[0], r[1], r[3], r[4]) for r in table.rows] == [(SETTING, t, "pearl", "3 / 3")
+                                                              for t in ("all", "dir", "goal")]
+    for late_row, final_row in zip(table.rows, final_table.rows):
+        assert late_row[8] == final_row[8]  # the final gap column is the yardstick's
+        final_gap, late_gap = float(late_row[8].split()[0]), float(late_row[7].split()[0])
+        assert final_gap == pytest.approx(0.9, abs=0.05) and late_gap == pytest.approx(0.3, abs=0.05)
+    assert text == []  # a third of the flip is still a detectable gap: both readings agree
+    other = tmp_path / "lucky"
+    for seed in range(3):  # nothing in the window but the last evaluation, which matches the bound
+        write_run(other, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=30)
+        _set_final_returns(write_run(other, f"pearl-s{seed}", seed=seed, level=0.9, iterations=30), 0.0, [-3, -2])
+    _, text = late_yardstick(group(load_runs([other])))
+    assert len(text) == 3 and all("the final evaluation shows no detectable gap" in t and
+                                  re.search(r"the mean over the last 10% of training a gap \(0\.5\d\d \[0\.5\d\d, 0\.5\d\d\]\)", t) for t in text)
+    report = make_report([other], tmp_path / "out").read_text()
+    assert "## The inference gap over the last 10% of training" in report and text[0] in report
