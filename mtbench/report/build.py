@@ -319,27 +319,26 @@ def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
             ub = by_label[ub_label]
             named = f"{ub_label}: " if len(bounds) > 1 else ""
             types = ub[0].types()
-            for agent in agents:
-                runs = by_label[agent]
-                if not same_tasks(ub, runs):
-                    continue
-                n_ub, n_agent = ({len(figures.late_iterations(r)) for r in rs} for rs in (ub, runs))
-                for task_type in [None, *types] if len(types) > 1 else [None]:
+            for task_type in [None, *types] if len(types) > 1 else [None]:
+                for agent in agents:
+                    runs = by_label[agent]
+                    if not same_tasks(ub, runs):
+                        continue
                     x, y, scale = _pair_scores(ub, runs, task_type, late=True)
                     fx, fy, _ = _pair_scores(ub, runs, task_type)
                     late, final = inference_gap(x, y), inference_gap(fx, fy)
-                    late_cell = _gap_cell(late, x, y) + (" (budgets differ)" if _budget(ub) != _budget(runs) else "")
-                    final_cell = _gap_cell(final, fx, fy)
-                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], agent,
-                                 f"{_steps(tuple(sorted(n_ub)))} / {_steps(tuple(sorted(n_agent)))}",
+                    differ = " (budgets differ)" if _budget(ub) != _budget(runs) else ""
+                    late_cell, final_cell = _gap_cell(late, x, y) + differ, _gap_cell(final, fx, fy) + differ
+                    counts = [_steps(tuple(sorted({len(figures.late_iterations(r)) for r in rs}))) for rs in (ub, runs)]
+                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], agent, " / ".join(counts),
                                  named + _ci(x, iqm), _ci(y, iqm), late_cell, final_cell))
                     a, b = _detectable(final), _detectable(late)
-                    if a and b and a != b:
+                    if a and b and a != b and not differ:  # across budgets no gap is read, either way
                         where = f"On {setting}, all test tasks" if task_type is None else f"On {setting} '{task_type}'"
-                        text.append(f"{where}, {agent}: the final evaluation shows {DETECTED[a]} ({final_cell}), "
-                                    f"the mean over the last {figures.LATE:.0%} of training {DETECTED[b]} ({late_cell}). The final "
-                                    "score is one evaluation of a noisy curve; the learning curves show which reading "
-                                    "is typical.")
+                        text.append(f"{where}, {agent}: the final evaluation shows {DETECTED[a]} ({final_cell}), the "
+                                    f"mean over the last {figures.LATE:.0%} of training {DETECTED[b]} ({late_cell}). "
+                                    "The final score is one evaluation of a noisy curve; the learning curves show "
+                                    "which reading is typical.")
     if not rows:
         return None, []
     late = f"last {figures.LATE:.0%}"

@@ -111,6 +111,9 @@ def test_different_budgets_are_not_read_as_inference(tmp_path):
     table, text = yardstick(group(load_runs([root])))
     assert all("the budgets differ" in t and "shortfall" not in t for t in text)
     assert all(row[6] == "3,000 / 2,000" and row[8].endswith("(budgets differ)") for row in table.rows)
+    late, late_text = late_yardstick(group(load_runs([root])))
+    assert late_text == [] and all(row[7].endswith("(budgets differ)") and row[8].endswith("(budgets differ)")
+                                   for row in late.rows)
 
 
 def _bounds_at_two_budgets(tmp_path):
