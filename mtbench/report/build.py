@@ -310,7 +310,9 @@ def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
     """The yardstick's compared rows read on each (seed, test task)'s mean over the evaluations of the last tenth
     of training (:func:`figures.late_iterations`) beside the final-evaluation gap, and a sentence for each row
     whose two readings differ on whether a gap is detectable. A final evaluation is one draw of a noisy curve:
-    a run whose inference flips now and then can land its last evaluation on a flip, or miss all of them."""
+    a run whose inference flips now and then can land its last evaluation on a flip, or miss all of them. A pair
+    with a run whose window cannot be read (an evaluation in it scored other tasks than the last) gets a
+    sentence saying so instead of rows."""
     rows, text = [], []
     for setting, by_label in groups.items():
         bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
@@ -324,7 +326,12 @@ def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
                     runs = by_label[agent]
                     if not same_tasks(ub, runs):
                         continue
-                    x, y, scale = _pair_scores(ub, runs, task_type, late=True)
+                    try:
+                        x, y, scale = _pair_scores(ub, runs, task_type, late=True)
+                    except ValueError as error:  # the yardstick's final scores stand; only this row cannot be read
+                        if task_type is None:
+                            text.append(f"{setting}, {agent}: no late-training row: {error}.")
+                        continue
                     fx, fy, _ = _pair_scores(ub, runs, task_type)
                     late, final = inference_gap(x, y), inference_gap(fx, fy)
                     differ = " (budgets differ)" if _budget(ub) != _budget(runs) else ""
@@ -340,7 +347,7 @@ def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
                                     "The final score is one evaluation of a noisy curve; the learning curves show "
                                     "which reading is typical.")
     if not rows:
-        return None, []
+        return None, text
     late = f"last {figures.LATE:.0%}"
     header = ("setting", "task type", "normalised", "agent", "evaluations averaged (bound / agent)",
               f"upper bound, {late} IQM [95% CI]", f"agent, {late} IQM [95% CI]",
@@ -613,14 +620,14 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                    table]
         blocks += [Block("p", text) for text in gap_text]
         late, late_text = late_yardstick(groups)
-        if late is not None:
+        if late is not None or late_text:
             blocks += [Block("h2", f"The inference gap over the last {figures.LATE:.0%} of training"),
                        Block("p", f"The same pairs, each (seed, test task) scored by its mean over the evaluations "
                                   f"in the last {figures.LATE:.0%} of the run's iterations instead of the last "
                                   "evaluation alone (18 evaluations of a 360-iteration run that evaluates every "
                                   "second iteration). The final gap is the yardstick's; this one says whether it is "
-                                  "typical of the end of training or one evaluation's luck."),
-                       late]
+                                  "typical of the end of training or one evaluation's luck.")]
+            blocks += [late] if late is not None else []
             blocks += [Block("p", text) for text in late_text]
     blocks.append(Block("h2", "Findings"))
     blocks += [Block("p", text) for text in findings(groups)]

@@ -224,24 +224,27 @@ def late_iterations(run: RunData) -> list[int]:
     """The evaluated iterations in the last ``LATE`` of the run's iterations (at least the last one): with
     ``eval_every`` 2, the last 18 evaluations of a 360-iteration run."""
     last = max(r["iteration"] for r in run.evals)
-    first = last + 1 - max(1, round(LATE * (last + 1)))
+    first = last + 1 - max(1, math.ceil(LATE * (last + 1)))
     return sorted({r["iteration"] for r in run.evals if r["iteration"] >= first})
 
 
 def late_records(run: RunData, split: str = "test") -> list[dict]:
-    """One record per test task, as :func:`final_records`, whose ``final_return`` is the task's mean final
-    return over the evaluations of :func:`late_iterations`."""
-    window = set(late_iterations(run))
-    by_task: dict[int, list[dict]] = {}
-    for r in run.evals:
-        if r["iteration"] in window and r["split"] == split:
-            by_task.setdefault(r["task_index"], []).append(r)
-    counts = {len(recs) for recs in by_task.values()}
-    if len(counts) > 1:
-        raise ValueError(f"{run.path}: test tasks evaluated a different number of times in the last "
-                         f"{LATE:.0%} of iterations {sorted(window)}: {sorted(counts)}")
-    return [{**recs[-1], "final_return": float(np.mean([r["final_return"] for r in recs]))}
-            for _, recs in sorted(by_task.items())]
+    """One record per test task of the last evaluation (``task_index``, ``task_type``, ``split``), whose
+    ``final_return`` is the task's mean final return over the evaluations of :func:`late_iterations`. A
+    ValueError where an evaluation in the window scored other tasks than the last."""
+    window = late_iterations(run)
+    tasks = {r["task_index"]: r["task_type"] for r in final_records(run, split)}
+    returns: dict[int, list[float]] = {i: [] for i in tasks}
+    for it in window:
+        scored = {r["task_index"]: r["final_return"] for r in run.evals if r["iteration"] == it and r["split"] == split}
+        if set(scored) != set(tasks):
+            raise ValueError(f"{run.path.name}: iteration {it}, in the last {LATE:.0%} of training (iterations "
+                             f"{window[0]} to {window[-1]}), scored {split} tasks {sorted(scored)}, the last "
+                             f"evaluation {sorted(tasks)}")
+        for i, value in scored.items():
+            returns[i].append(value)
+    return [{"task_index": i, "task_type": t, "split": split, "final_return": float(np.mean(returns[i]))}
+            for i, t in sorted(tasks.items())]
 
 
 def adaptation(groups: Groups, path: Path) -> str:

@@ -114,6 +114,15 @@ def test_different_budgets_are_not_read_as_inference(tmp_path):
     late, late_text = late_yardstick(group(load_runs([root])))
     assert late_text == [] and all(row[7].endswith("(budgets differ)") and row[8].endswith("(budgets differ)")
                                    for row in late.rows)
+    # Readings that differ across budgets are not contrasted either: no gap is read across budgets.
+    for seed in range(3):
+        write_run(tmp_path / "apart", f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=30)
+        _set_final_returns(write_run(tmp_path / "apart", f"pearl-s{seed}", seed=seed, level=0.9, iterations=20),
+                           0.0, [-2])
+    late, late_text = late_yardstick(group(load_runs([tmp_path / "apart"])))
+    assert all(float(r[7].split()[0]) > 0.3 and not r[7].split("[")[1].startswith("-") for r in late.rows)
+    assert all(r[8].split("[")[1].startswith("-") for r in late.rows)  # final: the interval reaches below 0
+    assert late_text == []
 
 
 def _bounds_at_two_budgets(tmp_path):
@@ -202,10 +211,19 @@ def _set_final_returns(run, to, iterations):
     return run
 
 
+def _evaluate_every_second_iteration(run):
+    """Keep the records of the iterations the runner evaluates at ``eval_every`` 2: (it + 1) % 2 == 0."""
+    recs = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
+    (run / "eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs if (r["iteration"] + 1) % 2 == 0))
+    return run
+
+
 def test_the_late_window_is_the_last_tenth_of_the_iterations(tmp_path):
     short = load_runs([write_run(tmp_path / "a", "pearl-s0", iterations=4)])[0]
-    long = load_runs([write_run(tmp_path / "b", "pearl-s0", iterations=30)])[0]
-    assert late_iterations(short) == [3] and late_iterations(long) == [27, 28, 29]
+    every = load_runs([write_run(tmp_path / "b", "pearl-s0", iterations=30)])[0]
+    second = load_runs([_evaluate_every_second_iteration(write_run(tmp_path / "c", "pearl-s0", iterations=360))])[0]
+    assert late_iterations(short) == [3] and late_iterations(every) == [27, 28, 29]
+    assert late_iterations(second) == list(range(325, 360, 2))  # 18 evaluations, not the last tenth of 180
 
 
 def test_late_scores_are_each_tasks_mean_over_the_window(tmp_path):
@@ -222,13 +240,23 @@ def test_late_scores_are_each_tasks_mean_over_the_window(tmp_path):
     assert not np.allclose(late, final)
 
 
-def test_late_window_with_unequal_evaluations_is_an_error(tmp_path):
-    run = write_run(tmp_path / "runs", "pearl-s0", iterations=30)
-    lines = (run / "eval.jsonl").read_text().splitlines()
+def test_a_window_that_scored_other_tasks_costs_only_its_late_rows(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"kt-s{seed}", algo="known-task-sac", seed=seed, level=0.9, iterations=30)
+        write_run(root, f"pearl-s{seed}", seed=seed, iterations=30)
+    lines = (root / "pearl-s1" / "eval.jsonl").read_text().splitlines()
     dropped = next(i for i, line in enumerate(lines) if json.loads(line)["iteration"] == 28)
-    (run / "eval.jsonl").write_text("".join(line + "\n" for i, line in enumerate(lines) if i != dropped))
-    with pytest.raises(ValueError, match="evaluated a different number of times"):
-        score_matrix(load_runs([run]), None, late=True)
+    (root / "pearl-s1" / "eval.jsonl").write_text("".join(line + "\n" for i, line in enumerate(lines) if i != dropped))
+    runs = load_runs([root])
+    with pytest.raises(ValueError, match=r"pearl-s1: iteration 28, in the last 10% of training \(iterations 27 to "
+                                         r"29\), scored test tasks \[1, 2"):
+        score_matrix([r for r in runs if r.label == "pearl"], None, late=True)
+    table, text = late_yardstick(group(runs))
+    assert table is None and len(text) == 1 and text[0].startswith(f"{SETTING}, pearl: no late-training row: pearl-s1")
+    report = make_report([root], tmp_path / "out").read_text()
+    assert text[0] in report and "| pearl | 3 / 3 |" not in report  # the late table's rows: evaluations 3 / 3
+    assert yardstick(group(runs))[0] is not None  # the final-evaluation yardstick stands
 
 
 def test_a_final_evaluation_on_a_flip_is_told_apart_from_the_late_window(tmp_path):
