@@ -235,8 +235,11 @@ def late_records(run: RunData, split: str = "test") -> list[dict]:
     window = late_iterations(run)
     tasks = {r["task_index"]: r["task_type"] for r in final_records(run, split)}
     returns: dict[int, list[float]] = {i: [] for i in tasks}
-    for it in window:
-        scored = {r["task_index"]: r["final_return"] for r in run.evals if r["iteration"] == it and r["split"] == split}
+    by_iteration: dict[int, dict[int, float]] = {it: {} for it in window}
+    for r in run.evals:  # one pass over the records, not one per iteration of the window
+        if r["split"] == split and r["iteration"] in by_iteration:
+            by_iteration[r["iteration"]][r["task_index"]] = r["final_return"]
+    for it, scored in by_iteration.items():
         if set(scored) != set(tasks):
             raise ValueError(f"{run.path.name}: iteration {it}, in the last {LATE:.0%} of training (iterations "
                              f"{window[0]} to {window[-1]}), scored {split} tasks {sorted(scored)}, the last "
