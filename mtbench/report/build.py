@@ -15,6 +15,7 @@ import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -252,43 +253,61 @@ def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunDa
     return text + f": {agent}'s shortfall is task inference, not control or budget."
 
 
+class _Comparison(NamedTuple):
+    """One row of the yardstick: an upper bound against one agent (None: the bound has no agent) on one task type."""
+    setting: str
+    ub_label: str
+    named: str  # "<bound label>: " where the setting has several upper bounds, else ""
+    ub: list[RunData]
+    task_type: str | None  # None: all test tasks
+    agent: str | None
+    runs: list[RunData]  # the agent's runs ([] without an agent)
+    others: bool  # the setting has agents other than upper bounds (at some budget)
+
+
+def _comparisons(groups: figures.Groups) -> Iterator[_Comparison]:
+    """Every (setting, upper bound, test task type, agent) the yardstick reads, in its order: the upper bound's
+    agents are :func:`_pairs`'s, the task types all test tasks then each type (where there are several)."""
+    for setting, by_label in groups.items():
+        bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
+        others = [label for label, runs in by_label.items() if not runs[0].is_upper_bound]
+        for ub_label, agents in _pairs(by_label, bounds, others).items():
+            ub = by_label[ub_label]
+            named = f"{ub_label}: " if len(bounds) > 1 else ""
+            types = ub[0].types()
+            for task_type in [None, *types] if len(types) > 1 else [None]:
+                for agent in agents or [None]:
+                    yield _Comparison(setting, ub_label, named, ub, task_type, agent, by_label[agent] if agent else [],
+                                      bool(others))
+
+
 def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
     """The upper bound against each other agent at the same budget (gradient steps; :func:`_pairs`), per setting
     with known-task runs and per test task type: both IQMs and the inference gap with intervals; and the findings
     in words. (None, []) without such runs."""
     rows, text = [], []
-    for setting, by_label in groups.items():
-        bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
-        others = [label for label, runs in by_label.items() if not runs[0].is_upper_bound]
-        pairs = _pairs(by_label, bounds, others)
-        for ub_label in bounds:
-            ub = by_label[ub_label]
-            named = f"{ub_label}: " if len(bounds) > 1 else ""
-            types = ub[0].types()
-            for task_type in [None, *types] if len(types) > 1 else [None]:
-                if not pairs[ub_label]:
-                    x, scale = score_matrix(ub, task_type)
-                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm),
-                                 "(no other agent at this budget)" if others else "(no other agent)",
-                                 f"{len(ub)} / -", f"{_steps(_budget(ub))} / -", "", ""))
-                    continue
-                for agent in pairs[ub_label]:
-                    steps = f"{_steps(_budget(ub))} / {_steps(_budget(by_label[agent]))}"
-                    if not same_tasks(ub, by_label[agent]):
-                        if task_type is None:
-                            x, scale = score_matrix(ub, None)
-                            rows.append((setting, "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
-                                         f"{len(ub)} / {len(by_label[agent])}", steps, "",
-                                         "not compared: other test tasks"))
-                            text.append(_not_compared(setting, ub_label, ub, agent, by_label[agent]))
-                        continue
-                    x, y, scale = _pair_scores(ub, by_label[agent], task_type)
-                    gap_cell = _gap_cell(inference_gap(x, y), x, y)
-                    if _budget(ub) != _budget(by_label[agent]):
-                        gap_cell += " (budgets differ)"
-                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
-                                 f"{len(ub)} / {len(by_label[agent])}", steps, _ci(y, iqm), gap_cell))
-                    text.append(_gap_finding(setting, task_type, agent, ub, by_label[agent], x, y, scale))
+    for setting, ub_label, named, ub, task_type, agent, runs, others in _comparisons(groups):
+        if agent is None:
+            x, scale = score_matrix(ub, task_type)
+            rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm),
+                         "(no other agent at this budget)" if others else "(no other agent)",
+                         f"{len(ub)} / -", f"{_steps(_budget(ub))} / -", "", ""))
+            continue
+        steps = f"{_steps(_budget(ub))} / {_steps(_budget(runs))}"
+        if not same_tasks(ub, runs):
+            if task_type is None:
+                x, scale = score_matrix(ub, None)
+                rows.append((setting, "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
+                             f"{len(ub)} / {len(runs)}", steps, "", "not compared: other test tasks"))
+                text.append(_not_compared(setting, ub_label, ub, agent, runs))
+            continue
+        x, y, scale = _pair_scores(ub, runs, task_type)
+        gap_cell = _gap_cell(inference_gap(x, y), x, y)
+        if _budget(ub) != _budget(runs):
+            gap_cell += " (budgets differ)"
+        rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
+                     f"{len(ub)} / {len(runs)}", steps, _ci(y, iqm), gap_cell))
+        text.append(_gap_finding(setting, task_type, agent, ub, runs, x, y, scale))
     if not rows:
         return None, []
     header = ("setting", "task type", "normalised", "upper bound IQM [95% CI]", "agent", "seeds (bound / agent)",
@@ -314,38 +333,29 @@ def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
     with a run whose window cannot be read (an evaluation in it scored other tasks than the last) gets a
     sentence saying so instead of rows."""
     rows, text = [], []
-    for setting, by_label in groups.items():
-        bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
-        others = [label for label, runs in by_label.items() if not runs[0].is_upper_bound]
-        for ub_label, agents in _pairs(by_label, bounds, others).items():
-            ub = by_label[ub_label]
-            named = f"{ub_label}: " if len(bounds) > 1 else ""
-            types = ub[0].types()
-            for task_type in [None, *types] if len(types) > 1 else [None]:
-                for agent in agents:
-                    runs = by_label[agent]
-                    if not same_tasks(ub, runs):
-                        continue
-                    try:
-                        x, y, scale = _pair_scores(ub, runs, task_type, late=True)
-                    except ValueError as error:  # the yardstick's final scores stand; only this row cannot be read
-                        if task_type is None:
-                            text.append(f"{setting}, {agent}: no late-training row: {error}.")
-                        continue
-                    fx, fy, _ = _pair_scores(ub, runs, task_type)
-                    late, final = inference_gap(x, y), inference_gap(fx, fy)
-                    differ = " (budgets differ)" if _budget(ub) != _budget(runs) else ""
-                    late_cell, final_cell = _gap_cell(late, x, y) + differ, _gap_cell(final, fx, fy) + differ
-                    counts = [_steps(tuple(sorted({len(figures.late_iterations(r)) for r in rs}))) for rs in (ub, runs)]
-                    rows.append((setting, task_type or "all", SCALE_COLUMN[scale], agent, " / ".join(counts),
-                                 named + _ci(x, iqm), _ci(y, iqm), late_cell, final_cell))
-                    a, b = _detectable(final), _detectable(late)
-                    if a and b and a != b and not differ:  # across budgets no gap is read, either way
-                        where = f"On {setting}, all test tasks" if task_type is None else f"On {setting} '{task_type}'"
-                        text.append(f"{where}, {agent}: the final evaluation shows {DETECTED[a]} ({final_cell}), the "
-                                    f"mean over the last {figures.LATE:.0%} of training {DETECTED[b]} ({late_cell}). "
-                                    "The final score is one evaluation of a noisy curve; the learning curves show "
-                                    "which reading is typical.")
+    for setting, _, named, ub, task_type, agent, runs, _ in _comparisons(groups):
+        if agent is None or not same_tasks(ub, runs):
+            continue
+        try:
+            x, y, scale = _pair_scores(ub, runs, task_type, late=True)
+        except ValueError as error:  # the yardstick's final scores stand; only this row cannot be read
+            if task_type is None:
+                text.append(f"{setting}, {agent}: no late-training row: {error}.")
+            continue
+        fx, fy, _ = _pair_scores(ub, runs, task_type)
+        late, final = inference_gap(x, y), inference_gap(fx, fy)
+        differ = " (budgets differ)" if _budget(ub) != _budget(runs) else ""
+        late_cell, final_cell = _gap_cell(late, x, y) + differ, _gap_cell(final, fx, fy) + differ
+        counts = [_steps(tuple(sorted({len(figures.late_iterations(r)) for r in rs}))) for rs in (ub, runs)]
+        rows.append((setting, task_type or "all", SCALE_COLUMN[scale], agent, " / ".join(counts),
+                     named + _ci(x, iqm), _ci(y, iqm), late_cell, final_cell))
+        a, b = _detectable(final), _detectable(late)
+        if a and b and a != b and not differ:  # across budgets no gap is read, either way
+            where = f"On {setting}, all test tasks" if task_type is None else f"On {setting} '{task_type}'"
+            text.append(f"{where}, {agent}: the final evaluation shows {DETECTED[a]} ({final_cell}), the "
+                        f"mean over the last {figures.LATE:.0%} of training {DETECTED[b]} ({late_cell}). "
+                        "The final score is one evaluation of a noisy curve; the learning curves show "
+                        "which reading is typical.")
     if not rows:
         return None, text
     late = f"last {figures.LATE:.0%}"
