@@ -22,7 +22,7 @@ import numpy as np
 from mtbench.report import figures
 from mtbench.report.runs import AGENT_NAMES, UPPER_BOUND, RunData, load_runs, run_commit
 from mtbench.report.stats import (bootstrap_difference_ci, iqm, mean, probability_of_improvement,
-                                  stratified_bootstrap_ci)
+                                  probability_of_improvement_of_each, stratified_bootstrap_ci)
 
 UPPER_BOUND_NAME = AGENT_NAMES[UPPER_BOUND]
 SOLVED = 0.8  # an upper bound below this (normalised) has not solved the tasks: no gap can be read as inference
@@ -118,13 +118,14 @@ def _not_compared(setting: str, a: str, runs_a: list[RunData], b: str, runs_b: l
 
 def improvement_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     """P(X > Y) with a 95% stratified-bootstrap interval (seeds resampled within each task)."""
-    rng = np.random.default_rng(0)
-    boot = []
-    for _ in range(1000):
-        xi = x[rng.integers(0, len(x), (len(x), x.shape[1])), np.arange(x.shape[1])]
-        yi = y[rng.integers(0, len(y), (len(y), y.shape[1])), np.arange(y.shape[1])]
-        boot.append(probability_of_improvement(xi, yi))
-    lo, hi = np.percentile(boot, [2.5, 97.5])
+    rng, reps, cols = np.random.default_rng(0), 1000, np.arange(x.shape[1])
+    if x.shape == y.shape:  # the draws alternate between x and y: with one shape, one call makes them all
+        rows = rng.integers(0, len(x), (reps, 2, *x.shape))
+        xs, ys = x[rows[:, 0], cols], y[rows[:, 1], cols]
+    else:
+        draws = [(rng.integers(0, len(x), x.shape), rng.integers(0, len(y), y.shape)) for _ in range(reps)]
+        xs, ys = np.stack([x[a, cols] for a, _ in draws]), np.stack([y[b, cols] for _, b in draws])
+    lo, hi = np.percentile(probability_of_improvement_of_each(xs, ys), [2.5, 97.5])
     return probability_of_improvement(x, y), float(lo), float(hi)
 
 

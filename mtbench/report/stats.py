@@ -29,18 +29,37 @@ def mean(scores: np.ndarray) -> float:
     return float(np.mean(np.mean(np.asarray(scores, np.float64), axis=0)))
 
 
+def _iqm_of_each(resamples: np.ndarray) -> np.ndarray:
+    """:func:`iqm` of each (runs, tasks) matrix of a (reps, runs, tasks) stack."""
+    x = np.sort(resamples.reshape(len(resamples), -1), axis=1)
+    cut = int(0.25 * x.shape[1])
+    return np.mean(x[:, cut:x.shape[1] - cut], axis=1)
+
+
+def _mean_of_each(resamples: np.ndarray) -> np.ndarray:
+    """:func:`mean` of each (runs, tasks) matrix of a (reps, runs, tasks) stack."""
+    return np.mean(np.mean(resamples, axis=1), axis=1)
+
+
+# The statistics computed on all resamples at once; any other callable is applied to one resample at a time.
+_OF_EACH: dict[Callable[[np.ndarray], float], Callable[[np.ndarray], np.ndarray]] = {iqm: _iqm_of_each,
+                                                                                     mean: _mean_of_each}
+
+
 def _stratified_resamples(scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int,
                           rng: np.random.Generator) -> np.ndarray:
     """``statistic`` of ``reps`` stratified-bootstrap resamples of a (runs, tasks) matrix: in each
-    resample, every task's column draws its runs with replacement, independently of the others."""
+    resample, every task's column draws its runs with replacement, independently of the others.
+    The draws are those of one ``rng.integers(0, runs, (runs, tasks))`` per resample in turn, made
+    in one call (numpy's generator gives the same numbers either way)."""
     scores = np.asarray(scores, np.float64)
     runs, tasks = scores.shape
-    values = np.empty(reps)
-    cols = np.arange(tasks)
-    for r in range(reps):
-        rows = rng.integers(0, runs, (runs, tasks))
-        values[r] = statistic(scores[rows, cols])
-    return values
+    rows = rng.integers(0, runs, (reps, runs, tasks))
+    resamples = scores[rows, np.arange(tasks)]  # (reps, runs, tasks)
+    of_each = _OF_EACH.get(statistic)
+    if of_each is not None:
+        return of_each(resamples)
+    return np.array([statistic(r) for r in resamples], np.float64)
 
 
 def _percentile_interval(values: np.ndarray, confidence: float) -> tuple[float, float]:
@@ -78,11 +97,14 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     if x.shape[1] != y.shape[1]:
         raise ValueError(f"score matrices need the same tasks, got {x.shape[1]} and {y.shape[1]} columns")
-    probs = []
-    for task in range(x.shape[1]):
-        a, b = x[:, task][:, None], y[:, task][None, :]
-        probs.append(float(np.mean((a > b) + 0.5 * (a == b))))
-    return float(np.mean(probs))
+    return float(probability_of_improvement_of_each(x[None], y[None])[0])
+
+
+def probability_of_improvement_of_each(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`probability_of_improvement` of each pair of matrices of two (reps, runs, tasks) stacks."""
+    a, b = x[:, :, None, :], y[:, None, :, :]
+    wins = (a > b) + 0.5 * (a == b)  # (reps, runs of x, runs of y, tasks)
+    return np.mean(np.mean(wins, axis=(1, 2)), axis=1)
 
 
 def mean_band(curves: np.ndarray, reps: int = 1000, confidence: float = 0.95, seed: int = 0

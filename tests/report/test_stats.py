@@ -31,6 +31,24 @@ def test_bootstrap_interval_holds_the_estimate_and_shrinks_with_more_runs():
     assert stratified_bootstrap_ci(few, iqm) == stratified_bootstrap_ci(few, iqm)  # seeded
 
 
+@pytest.mark.parametrize("shape", [(3, 30), (1, 1), (2, 7), (6, 5)])
+def test_bootstrap_resamples_all_at_once_as_it_would_one_at_a_time(shape):
+    # The interval is the same as drawing each resample in turn and applying the statistic to it, for the
+    # batched statistics (iqm, mean) and for any other callable.
+    scores = np.random.default_rng(2).normal(size=shape)
+
+    def one_at_a_time(statistic, reps=2000, seed=0):
+        rng = np.random.default_rng(seed)
+        values = [statistic(scores[rng.integers(0, shape[0], shape), np.arange(shape[1])]) for _ in range(reps)]
+        return tuple(float(v) for v in np.percentile(values, [2.5, 97.5]))
+
+    median = lambda s: float(np.median(s))  # noqa: E731 - a statistic without a batched form
+    for statistic in (iqm, mean, median):
+        assert stratified_bootstrap_ci(scores, statistic) == pytest.approx(one_at_a_time(statistic), rel=1e-12)
+    d, lo, hi = bootstrap_difference_ci(scores, scores + 1.0)
+    assert d == pytest.approx(-1.0) and lo <= -1.0 <= hi
+
+
 def test_mean_band_of_one_run_is_the_run():
     m, lo, hi = mean_band(np.array([[1.0, 2.0]]))
     np.testing.assert_array_equal(m, lo)
@@ -75,3 +93,17 @@ def test_difference_interval_resamples_as_the_ci_and_the_two_agents_independentl
     # Not paired: an agent against a copy of itself gets an interval around 0, not a point at 0.
     same, slo, shi = bootstrap_difference_ci(x, x.copy())
     assert same == 0.0 and slo < 0 < shi
+
+
+@pytest.mark.parametrize("nx, ny", [(3, 3), (2, 4), (1, 3)])
+def test_improvement_interval_resamples_all_at_once_as_it_would_one_at_a_time(nx, ny):
+    from mtbench.report.build import improvement_with_ci
+
+    x, y = np.random.default_rng(3).normal(0.5, 0.3, (nx, 6)), np.random.default_rng(4).normal(0.4, 0.3, (ny, 6))
+    rng, cols, boot = np.random.default_rng(0), np.arange(6), []
+    for _ in range(1000):
+        xi = x[rng.integers(0, nx, (nx, 6)), cols]
+        boot.append(probability_of_improvement(xi, y[rng.integers(0, ny, (ny, 6)), cols]))
+    p, lo, hi = improvement_with_ci(x, y)
+    assert p == pytest.approx(probability_of_improvement(x, y))
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(boot, [2.5, 97.5])), rel=1e-12)
