@@ -101,10 +101,15 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def probability_of_improvement_of_each(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """:func:`probability_of_improvement` of each pair of matrices of two (reps, runs, tasks) stacks."""
-    a, b = x[:, :, None, :], y[:, None, :, :]
-    wins = (a > b) + 0.5 * (a == b)  # (reps, runs of x, runs of y, tasks)
-    return np.mean(np.mean(wins, axis=(1, 2)), axis=1)
+    """:func:`probability_of_improvement` of each pair of matrices of two (reps, runs, tasks) stacks, in chunks
+    of resamples that keep the (resamples, runs of x, runs of y, tasks) comparison array near a million entries."""
+    chunk = max(1, 2**20 // (x.shape[1] * y.shape[1] * x.shape[2]))
+    out = []
+    for start in range(0, len(x), chunk):
+        a, b = x[start:start + chunk, :, None, :], y[start:start + chunk, None, :, :]
+        wins = (a > b) + 0.5 * (a == b)
+        out.append(np.mean(np.mean(wins, axis=(1, 2)), axis=1))
+    return np.concatenate(out)
 
 
 def mean_band(curves: np.ndarray, reps: int = 1000, confidence: float = 0.95, seed: int = 0

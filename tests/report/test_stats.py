@@ -107,3 +107,14 @@ def test_improvement_interval_resamples_all_at_once_as_it_would_one_at_a_time(nx
     p, lo, hi = improvement_with_ci(x, y)
     assert p == pytest.approx(probability_of_improvement(x, y))
     assert (lo, hi) == pytest.approx(tuple(np.percentile(boot, [2.5, 97.5])), rel=1e-12)
+
+
+def test_improvement_of_each_is_the_same_in_chunks():
+    # 40 seeds each on 30 tasks: 48,000 comparisons a resample, so chunks of 21 resamples, three of them here.
+    from mtbench.report.stats import probability_of_improvement_of_each
+
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=(50, 40, 30)), rng.normal(size=(50, 40, 30))
+    each = probability_of_improvement_of_each(x, y)
+    assert each.shape == (50,)
+    assert each == pytest.approx([probability_of_improvement(a, b) for a, b in zip(x, y)], rel=1e-12)
