@@ -17,18 +17,6 @@ from collections.abc import Callable
 import numpy as np
 
 
-def iqm(scores: np.ndarray) -> float:
-    """Interquartile mean of all entries, as ``scipy.stats.trim_mean(scores, 0.25, axis=None)``."""
-    x = np.sort(np.asarray(scores, np.float64).ravel())
-    cut = int(0.25 * len(x))
-    return float(np.mean(x[cut:len(x) - cut]))
-
-
-def mean(scores: np.ndarray) -> float:
-    """Mean over tasks of the per-task mean over runs (rliable's ``aggregate_mean``)."""
-    return float(np.mean(np.mean(np.asarray(scores, np.float64), axis=0)))
-
-
 def _iqm_of_each(resamples: np.ndarray) -> np.ndarray:
     """:func:`iqm` of each (runs, tasks) matrix of a (reps, runs, tasks) stack."""
     x = np.sort(resamples.reshape(len(resamples), -1), axis=1)
@@ -39,6 +27,16 @@ def _iqm_of_each(resamples: np.ndarray) -> np.ndarray:
 def _mean_of_each(resamples: np.ndarray) -> np.ndarray:
     """:func:`mean` of each (runs, tasks) matrix of a (reps, runs, tasks) stack."""
     return np.mean(np.mean(resamples, axis=1), axis=1)
+
+
+def iqm(scores: np.ndarray) -> float:
+    """Interquartile mean of all entries, as ``scipy.stats.trim_mean(scores, 0.25, axis=None)``."""
+    return float(_iqm_of_each(np.asarray(scores, np.float64).reshape(1, -1))[0])
+
+
+def mean(scores: np.ndarray) -> float:
+    """Mean over tasks of the per-task mean over runs (rliable's ``aggregate_mean``)."""
+    return float(_mean_of_each(np.asarray(scores, np.float64)[None])[0])
 
 
 # The statistics computed on all resamples at once; any other callable is applied to one resample at a time.
