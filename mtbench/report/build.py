@@ -210,12 +210,11 @@ def _pairs(by_label: dict[str, list[RunData]], bounds: list[str], others: list[s
 
 
 def _gap_finding(setting: str, task_type: str | None, agent: str, ub: list[RunData], runs: list[RunData],
-                 x: np.ndarray, y: np.ndarray, scale: str) -> str:
-    """What one row of the yardstick table says, in words, conditional on its numbers."""
+                 x: np.ndarray, y: np.ndarray, scale: str, gap: tuple[float, float, float] | None) -> str:
+    """What one row of the yardstick table says, in words, conditional on its numbers (``gap``: :func:`inference_gap`)."""
     where = f"On {setting}, all test tasks" if task_type is None else f"On {setting} '{task_type}'"
     on = {"oracle": "oracle-normalised", "learned": "learned reference", "": "raw returns"}[scale]
     u, a = iqm(x), iqm(y)
-    gap = inference_gap(x, y)
     if gap is None:
         few = [name for name, r in (("the upper bound", ub), (agent, runs)) if len(r) < 2]
         has = "has one seed" if len(few) == 1 else "have one seed each"
@@ -282,12 +281,28 @@ def _comparisons(groups: figures.Groups) -> Iterator[_Comparison]:
                                       bool(others))
 
 
-def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
+FinalGaps = dict[tuple[str, str, str | None, str], tuple[np.ndarray, np.ndarray, str, tuple[float, float, float] | None]]
+
+
+def _final_pair(c: _Comparison, finals: FinalGaps) -> tuple[np.ndarray, np.ndarray, str, tuple[float, float, float] | None]:
+    """A compared pair's final score matrices, their scale and the inference gap, computed once per report into
+    ``finals`` (the yardstick and its late-training table both read them; the gap's bootstrap is the cost)."""
+    key = (c.setting, c.ub_label, c.task_type, c.agent)
+    if key not in finals:
+        x, y, scale = _pair_scores(c.ub, c.runs, c.task_type)
+        finals[key] = x, y, scale, inference_gap(x, y)
+    return finals[key]
+
+
+def yardstick(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[Block | None, list[str]]:
     """The upper bound against each other agent at the same budget (gradient steps; :func:`_pairs`), per setting
     with known-task runs and per test task type: both IQMs and the inference gap with intervals; and the findings
-    in words. (None, []) without such runs."""
+    in words. (None, []) without such runs. ``finals`` caches the compared pairs' final scores for
+    :func:`late_yardstick`."""
+    finals = {} if finals is None else finals
     rows, text = [], []
-    for setting, ub_label, named, ub, task_type, agent, runs, others in _comparisons(groups):
+    for c in _comparisons(groups):
+        setting, ub_label, named, ub, task_type, agent, runs, others = c
         if agent is None:
             x, scale = score_matrix(ub, task_type)
             rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm),
@@ -302,13 +317,13 @@ def yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
                              f"{len(ub)} / {len(runs)}", steps, "", "not compared: other test tasks"))
                 text.append(_not_compared(setting, ub_label, ub, agent, runs))
             continue
-        x, y, scale = _pair_scores(ub, runs, task_type)
-        gap_cell = _gap_cell(inference_gap(x, y), x, y)
+        x, y, scale, gap = _final_pair(c, finals)
+        gap_cell = _gap_cell(gap, x, y)
         if _budget(ub) != _budget(runs):
             gap_cell += " (budgets differ)"
         rows.append((setting, task_type or "all", SCALE_COLUMN[scale], named + _ci(x, iqm), agent,
                      f"{len(ub)} / {len(runs)}", steps, _ci(y, iqm), gap_cell))
-        text.append(_gap_finding(setting, task_type, agent, ub, runs, x, y, scale))
+        text.append(_gap_finding(setting, task_type, agent, ub, runs, x, y, scale, gap))
     if not rows:
         return None, []
     header = ("setting", "task type", "normalised", "upper bound IQM [95% CI]", "agent", "seeds (bound / agent)",
@@ -326,15 +341,17 @@ def _detectable(gap: tuple[float, float, float] | None) -> str:
     return "none" if gap[1] <= 0 <= gap[2] else ("gap" if gap[1] > 0 else "above")
 
 
-def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
+def late_yardstick(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[Block | None, list[str]]:
     """The yardstick's compared rows read on each (seed, test task)'s mean over the evaluations of the last tenth
     of training (:func:`figures.late_iterations`) beside the final-evaluation gap, and a sentence for each row
     whose two readings differ on whether a gap is detectable. A final evaluation is one draw of a noisy curve:
     a run whose inference flips now and then can land its last evaluation on a flip, or miss all of them. A pair
     with a run whose window cannot be read (an evaluation in it scored other tasks than the last) gets a
-    sentence saying so instead of rows."""
+    sentence saying so instead of rows. ``finals``: as :func:`yardstick`'s (the final gaps it computed)."""
+    finals = {} if finals is None else finals
     rows, text = [], []
-    for setting, _, named, ub, task_type, agent, runs, _ in _comparisons(groups):
+    for c in _comparisons(groups):
+        setting, _, named, ub, task_type, agent, runs, _ = c
         if agent is None or not same_tasks(ub, runs):
             continue
         try:
@@ -343,8 +360,8 @@ def late_yardstick(groups: figures.Groups) -> tuple[Block | None, list[str]]:
             if task_type is None:
                 text.append(f"{setting}, {agent}: no late-training row: {error}.")
             continue
-        fx, fy, _ = _pair_scores(ub, runs, task_type)
-        late, final = inference_gap(x, y), inference_gap(fx, fy)
+        fx, fy, _, final = _final_pair(c, finals)
+        late = inference_gap(x, y)
         differ = " (budgets differ)" if _budget(ub) != _budget(runs) else ""
         late_cell, final_cell = _gap_cell(late, x, y) + differ, _gap_cell(final, fx, fy) + differ
         counts = [_steps(tuple(sorted({len(figures.late_iterations(r)) for r in rs}))) for rs in (ub, runs)]
@@ -617,7 +634,8 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
     blocks += [Block("p", text) for text in learned_notes(groups)]
     blocks += [Block("p", text) for text in naming_notes(runs)]
     blocks += [Block("p", text) for text in repeated_seed_notes(groups)]
-    table, gap_text = yardstick(groups)
+    finals: FinalGaps = {}
+    table, gap_text = yardstick(groups, finals)
     if table is not None:
         blocks += [Block("h2", "Against the upper bound: the inference gap"),
                    Block("p", f"{UPPER_BOUND_NAME} is PEARL's SAC told each task's features instead of inferring "
@@ -630,7 +648,7 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
                               "reference line, not as adaptation."),
                    table]
         blocks += [Block("p", text) for text in gap_text]
-        late, late_text = late_yardstick(groups)
+        late, late_text = late_yardstick(groups, finals)
         if late is not None or late_text:
             blocks += [Block("h2", f"The inference gap over the last {figures.LATE:.0%} of training"),
                        Block("p", f"The same pairs, each (seed, test task) scored by its mean over the evaluations "

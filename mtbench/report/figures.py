@@ -212,9 +212,8 @@ def train_vs_test(groups: Groups, path: Path) -> str:
 
 
 def final_records(run: RunData, split: str = "test") -> list[dict]:
-    """The evaluation records of the run's last evaluated iteration."""
-    last = max(r["iteration"] for r in run.evals)
-    return sorted((r for r in run.evals if r["iteration"] == last and r["split"] == split), key=lambda r: r["task_index"])
+    """The evaluation records of the run's last evaluated iteration, in ``task_index`` order (shared: read only)."""
+    return run.records(run.evaluated_iterations[-1], split)
 
 
 LATE = 0.1  # the late-training window: the last tenth of a run's iterations
@@ -223,9 +222,9 @@ LATE = 0.1  # the late-training window: the last tenth of a run's iterations
 def late_iterations(run: RunData) -> list[int]:
     """The evaluated iterations in the last ``LATE`` of the run's iterations (at least the last one): with
     ``eval_every`` 2, the last 18 evaluations of a 360-iteration run."""
-    last = max(r["iteration"] for r in run.evals)
+    last = run.evaluated_iterations[-1]
     first = last + 1 - max(1, math.ceil(LATE * (last + 1)))
-    return sorted({r["iteration"] for r in run.evals if r["iteration"] >= first})
+    return [it for it in run.evaluated_iterations if it >= first]
 
 
 def late_records(run: RunData, split: str = "test") -> list[dict]:
@@ -235,11 +234,8 @@ def late_records(run: RunData, split: str = "test") -> list[dict]:
     window = late_iterations(run)
     tasks = {r["task_index"]: r["task_type"] for r in final_records(run, split)}
     returns: dict[int, list[float]] = {i: [] for i in tasks}
-    by_iteration: dict[int, dict[int, float]] = {it: {} for it in window}
-    for r in run.evals:  # one pass over the records, not one per iteration of the window
-        if r["split"] == split and r["iteration"] in by_iteration:
-            by_iteration[r["iteration"]][r["task_index"]] = r["final_return"]
-    for it, scored in by_iteration.items():
+    for it in window:
+        scored = {r["task_index"]: r["final_return"] for r in run.records(it, split)}
         if set(scored) != set(tasks):
             raise ValueError(f"{run.path.name}: iteration {it}, in the last {LATE:.0%} of training (iterations "
                              f"{window[0]} to {window[-1]}), scored {split} tasks {sorted(scored)}, the last "

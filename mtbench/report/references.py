@@ -138,9 +138,7 @@ def attach(runs: list[RunData], table: dict) -> None:
 
 # ---------------------------------------------------------------------------------------- building
 def _final_test(run: RunData) -> list[dict]:
-    last = max(r["iteration"] for r in run.evals)
-    return sorted((r for r in run.evals if r["iteration"] == last and r["split"] == "test"),
-                  key=lambda r: r["task_index"])
+    return run.records(run.evaluated_iterations[-1])
 
 
 def random_returns(env_id: str, reward_mode: str, task_indices: list[int], max_path_length: int) -> dict[int, float]:
@@ -181,7 +179,7 @@ def build_entry(runs: list[RunData], date: str | None = None) -> dict:
     indices = [[rec["task_index"] for rec in f] for f in finals]
     if any(ix != indices[0] for ix in indices):
         raise ReportError(f"{where}: the runs evaluated different test tasks")
-    iterations = sorted({max(r["iteration"] for r in run.evals) for run in runs})
+    iterations = sorted({run.evaluated_iterations[-1] for run in runs})
     if len(iterations) > 1:
         raise ReportError(f"{where}: the runs ended at different iterations {iterations}")
     random = random_returns(first.env, first.reward_mode, indices[0], lengths[0])

@@ -8,6 +8,7 @@ import json
 import math
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -92,12 +93,30 @@ class RunData:
     def column(self, name: str) -> np.ndarray:
         return self.progress.get(name, np.full(len(self.progress["iteration"]), np.nan))
 
+    @cached_property
+    def _evals_at(self) -> dict[tuple[str, int], list[dict]]:
+        """``evals`` by (split, iteration), each list in ``task_index`` order (file order among equals): built
+        once, since a report reads each run's last evaluations hundreds of times."""
+        index: dict[tuple[str, int], list[dict]] = {}
+        for r in self.evals:
+            index.setdefault((r["split"], r["iteration"]), []).append(r)
+        return {key: sorted(recs, key=lambda r: r["task_index"]) for key, recs in index.items()}
+
+    @cached_property
+    def evaluated_iterations(self) -> list[int]:
+        """The iterations with an evaluation record (of either split), in order."""
+        return sorted({iteration for _, iteration in self._evals_at})
+
+    def records(self, iteration: int, split: str = "test") -> list[dict]:
+        """The evaluation records of one iteration and split, in ``task_index`` order ([] where none); shared
+        between calls, so read them, do not change them."""
+        return self._evals_at.get((split, iteration), [])
+
     def types(self) -> list[str]:
         """The test task types of its progress columns that its last evaluation scored (a one-task run of a
         two-type id has a column of blanks for the other type)."""
         prefix = "return_test_"
-        last = max(r["iteration"] for r in self.evals)
-        scored = {r["task_type"] for r in self.evals if r["split"] == "test" and r["iteration"] == last}
+        scored = {r["task_type"] for r in self.records(self.evaluated_iterations[-1])}
         return sorted(c[len(prefix):] for c in self.progress if c.startswith(prefix) and c[len(prefix):] in scored)
 
 
