@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mtbench.cli import main
-from mtbench.report import ReportError, SkippedRun, load_runs, make_report
+from mtbench.report import ReportError, SkippedRun, figures, load_runs, make_report
 from mtbench.report.build import findings, group, score_matrix
 
 TYPES = ("dir", "goal")
@@ -352,3 +352,19 @@ def test_a_field_added_later_and_set_tells_its_runs_from_older_runs_that_lack_it
     for seed, (name, config) in enumerate(newer.items(), start=1):
         write_run(root, name, seed=seed, config=config)
     assert {r.path.name: r.label for r in load_runs([root])} == expected
+
+
+def test_a_runs_records_are_its_evaluations_by_iteration_in_task_order_whatever_the_file_order(tmp_path):
+    run = write_run(tmp_path / "runs", "pearl-s0", iterations=5)
+    lines = (run / "eval.jsonl").read_text().splitlines()
+    np.random.default_rng(0).shuffle(lines)
+    (run / "eval.jsonl").write_text("".join(line + "\n" for line in lines))
+    data = load_runs([run])[0]
+    recs = [json.loads(line) for line in lines]
+    assert data.evaluated_iterations == [0, 1, 2, 3, 4]
+    for it in data.evaluated_iterations:
+        for split in ("train", "test"):
+            want = sorted((r for r in recs if r["iteration"] == it and r["split"] == split), key=lambda r: r["task_index"])
+            assert data.records(it, split) == want
+    assert figures.final_records(data) == data.records(4) and len(data.records(4)) == TEST_TASKS
+    assert data.records(5) == [] and data.records(4, "no such split") == []
