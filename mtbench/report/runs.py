@@ -276,6 +276,13 @@ def _read_config(path: Path) -> dict:
     return config
 
 
+def _last_test_tasks(evals: list[dict]) -> list[int]:
+    """The test task indices of the last evaluation, in eval.jsonl's order (for the checks made while a folder
+    loads, before :attr:`RunData.records` exists)."""
+    last = max(r["iteration"] for r in evals)
+    return [r["task_index"] for r in evals if r["iteration"] == last and r["split"] == "test"]
+
+
 def _read_references(path: Path, evals: list[dict]) -> dict | None:
     """references.json, if the run has one: the oracle's and a random policy's return on every test task
     that the run's last evaluation scored."""
@@ -299,8 +306,7 @@ def _read_references(path: Path, evals: list[dict]) -> dict | None:
     indices = [ref["task_index"] for ref in tasks]
     if len(set(indices)) < len(indices):
         raise ValueError(f"references.json lists a test task more than once: task indices {indices}")
-    last = max(r["iteration"] for r in evals)
-    scored = {r["task_index"] for r in evals if r["iteration"] == last and r["split"] == "test"}
+    scored = set(_last_test_tasks(evals))
     if scored - set(indices):
         raise ValueError(f"references.json has no returns for test tasks {sorted(scored - set(indices))}, "
                          f"which the last evaluation scored")
@@ -341,9 +347,7 @@ def task_fields(config: dict, evals: list[dict]) -> dict[str, str]:
     """What tells a run's tasks apart from another's of the same config: the test tasks its last
     evaluation scored (from eval.jsonl, so folders made before config.json recorded ``tasks`` have it
     too), the tasks it trained on (config.json's ``tasks``, where recorded), and a diagnostic's note."""
-    last = max(r["iteration"] for r in evals)
-    scored = [r["task_index"] for r in evals if r["iteration"] == last and r["split"] == "test"]
-    out = {"evaluated": f"test {index_ranges(scored)}"}
+    out = {"evaluated": f"test {index_ranges(_last_test_tasks(evals))}"}
     recorded = config.get("tasks")
     if isinstance(recorded, dict) and isinstance(recorded.get("trained"), str):
         out["trained"] = recorded["trained"]
