@@ -20,7 +20,7 @@ from typing import Iterator, NamedTuple
 import numpy as np
 
 from mtbench.report import figures
-from mtbench.report.runs import AGENT_NAMES, UPPER_BOUND, RunData, load_runs, run_commit
+from mtbench.report.runs import AGENT_NAMES, RAN_WITH, UPPER_BOUND, RunData, load_runs, run_commit
 from mtbench.report.stats import (bootstrap_difference_ci, iqm, mean, probability_of_improvement,
                                   probability_of_improvement_of_each, stratified_bootstrap_ci)
 
@@ -331,6 +331,96 @@ def yardstick(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[
     return Block("table", header=header, rows=tuple(rows)), text
 
 
+def _as_published(run: RunData) -> bool:
+    """The run is its algorithm as published: every field mtbench added at the value PEARL ran with (``RAN_WITH``),
+    PEARL's information bottleneck on (oyster's), and the usual tasks (no ``trained=``/``evaluated=``/diagnostic)."""
+    published = {**RAN_WITH, "use_information_bottleneck": True}
+    config = {k: run.config.get(k, RAN_WITH.get(k)) for k in published}
+    if any(v is not None and repr(v) != repr(published[k]) for k, v in config.items()):
+        return False
+    return not any(t.startswith(("trained=", "evaluated=")) or t == "(diagnostic)" for t in run.variant.split())
+
+
+def _named_fields(run: RunData) -> int:
+    return sum(1 for t in run.variant.split() if "=" in t)
+
+
+def _published_agent(labels: list[str], by_label: dict[str, list[RunData]]) -> str | None:
+    """Of ``labels`` (agents of one algorithm), the one :func:`_as_published`, with the fewest named fields, then
+    the most seeds (a bf16 seed beside three fp32 ones is the same algorithm); None where none is."""
+    published = [label for label in labels if _as_published(by_label[label][0])]
+    if not published:
+        return None
+    return min(published, key=lambda label: (_named_fields(by_label[label][0]), -len(by_label[label]), label))
+
+
+def _seeds(runs: list[RunData]) -> str:
+    return f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+
+
+def _headline_bound(by_label: dict[str, list[RunData]]) -> str | None:
+    """The setting's upper bound at its largest budget (ties: the most seeds); None without one."""
+    bounds = [label for label, runs in by_label.items() if runs[0].is_upper_bound]
+    if not bounds:
+        return None
+    return max(bounds, key=lambda label: (max(_budget(by_label[label])), len(by_label[label])))
+
+
+def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[Block | None, list[str]]:
+    """The yardstick at each setting's largest budget, one row per setting and test task type: the upper bound,
+    then for each algorithm its agent as published (:func:`_published_agent`) and its inference gap, and the best
+    agent of any algorithm at that budget, chosen on the same final scores. Agents at other budgets are in
+    :func:`yardstick`'s table; an algorithm that ran in the setting only at other budgets says so. ``finals``: as
+    :func:`yardstick`'s (the same pairs' scores and gaps). (None, []) without upper-bound runs."""
+    finals = {} if finals is None else finals
+    algos = sorted({r.algo for by_label in groups.values() for rs in by_label.values() for r in rs
+                    if not r.is_upper_bound}, key=lambda a: (a != "pearl", a))
+    rows, notes = [], []
+    for setting, by_label in groups.items():
+        ub_label = _headline_bound(by_label)
+        if ub_label is None:
+            continue
+        ub = by_label[ub_label]
+        budget = _budget(ub)
+        at = [label for label, runs in by_label.items()
+              if not runs[0].is_upper_bound and _budget(runs) == budget and same_tasks(ub, runs)]
+        types = ub[0].types()
+        for task_type in [None, *types] if len(types) > 1 else [None]:
+            x, scale = score_matrix(ub, task_type)
+            scores = {}  # agent -> (its IQM, its cell, its gap cell)
+            for agent in at:
+                bx, y, pair_scale, gap = _final_pair(_Comparison(setting, ub_label, "", ub, task_type, agent,
+                                                                 by_label[agent], True), finals)
+                raw = "" if pair_scale == scale else " (raw returns: the two are normalised differently)"
+                scores[agent] = (iqm(y), f"{_ci(y, iqm)}, {_seeds(by_label[agent])}{raw}", _gap_cell(gap, bx, y) + raw)
+            cells = []
+            for algo in algos:
+                published = _published_agent([a for a in at if by_label[a][0].algo == algo], by_label)
+                if published is not None:
+                    cells += [f"{published}: {scores[published][1]}", scores[published][2]]
+                elif any(runs[0].algo == algo for runs in by_label.values()):
+                    cells += [f"not run at {_steps(budget)} steps as published", ""]
+                else:
+                    cells += ["", ""]
+            best = max(scores, key=lambda a: scores[a][0], default=None)
+            cells += [f"{best}: {scores[best][1]}", scores[best][2]] if best else ["", ""]
+            rows.append((setting, task_type or "all", SCALE_COLUMN[scale], _steps(budget),
+                         f"{ub_label}: {_ci(x, iqm)}, {_seeds(ub)}", *cells))
+    if not rows:
+        return None, []
+    notes.append("An algorithm as published is its agent with every field mtbench added at the value PEARL (oyster) "
+                 "ran with and PEARL's information bottleneck on; where several such agents ran (a precision, a "
+                 "node count), the one whose name lists the fewest fields, then the most seeds. The best agent is "
+                 "the highest final IQM of any algorithm and variant at the budget, chosen on the same scores it "
+                 "shows, so its score is optimistic (a winner among many variants); its gap is the smallest "
+                 "inference gap any agent reached here, not a held-out estimate.")
+    header = ("setting", "task type", "normalised", "gradient steps",
+              "upper bound IQM [95% CI]", *(c for algo in algos for c in (
+                  f"{AGENT_NAMES.get(algo, algo)} as published: IQM [95% CI]", f"{AGENT_NAMES.get(algo, algo)}'s gap [95% CI]")),
+              "best agent at this budget: IQM [95% CI]", "its gap [95% CI]")
+    return Block("table", header=header, rows=tuple(rows)), notes
+
+
 DETECTED = {"gap": "a gap", "none": "no detectable gap", "above": "the agent above the upper bound"}
 
 
@@ -635,6 +725,15 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
     blocks += [Block("p", text) for text in naming_notes(runs)]
     blocks += [Block("p", text) for text in repeated_seed_notes(groups)]
     finals: FinalGaps = {}
+    top, top_text = headline(groups, finals)
+    if top is not None:
+        blocks += [Block("h2", "At each setting's largest budget"),
+                   Block("p", f"Per setting and test task type: {UPPER_BOUND_NAME} at the setting's largest budget "
+                              "(gradient steps), each algorithm as published at the same budget, and the inference "
+                              "gap (upper bound minus agent, a 95% interval from independent stratified bootstraps "
+                              "of the two agents' seeds). Every agent and budget is in the next section's table."),
+                   top]
+        blocks += [Block("p", text) for text in top_text]
     table, gap_text = yardstick(groups, finals)
     if table is not None:
         blocks += [Block("h2", "Against the upper bound: the inference gap"),

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mtbench.report import load_runs, make_report
-from mtbench.report.build import group, late_yardstick, score_matrix, yardstick
+from mtbench.report.build import group, headline, late_yardstick, score_matrix, yardstick
 from mtbench.report.figures import late_iterations
 from mtbench.report.stats import bootstrap_difference_ci
 from tests.report.test_report import write_run
@@ -44,11 +44,12 @@ def test_known_task_runs_get_a_readable_label(with_bound):
     assert labels == [UB, "modular-pearl", "pearl"]
 
 
-def test_yardstick_is_the_first_table_with_a_row_per_type_and_agent(with_bound, tmp_path):
+def test_yardstick_has_a_row_per_type_and_agent_after_the_headline(with_bound, tmp_path):
     text = make_report([with_bound], tmp_path / "out").read_text()
-    first_table = next(line for line in text.splitlines() if line.startswith("| "))
-    assert first_table.startswith("| setting | task type | normalised | upper bound IQM")
-    rows = _table(text, first_table)
+    tables = [line for line in text.splitlines() if line.startswith("| setting |")]
+    assert tables[0].startswith("| setting | task type | normalised | gradient steps | upper bound IQM")
+    assert tables[1].startswith("| setting | task type | normalised | upper bound IQM")
+    rows = _table(text, tables[1])
     assert [(r[0], r[1], r[4]) for r in rows] == [(SETTING, t, a) for t in ("all", "dir", "goal")
                                                   for a in ("modular-pearl", "pearl")]
     assert all(r[2] == "oracle" and r[5] == "3 / 3" and r[6] == "2,000 / 2,000" for r in rows)
@@ -285,3 +286,55 @@ def test_a_final_evaluation_on_a_flip_is_told_apart_from_the_late_window(tmp_pat
                                   re.search(r"the mean over the last 10% of training a gap \(0\.5\d\d \[0\.5\d\d, 0\.5\d\d\]\)", t) for t in text)
     report = make_report([other], tmp_path / "out").read_text()
     assert "## The inference gap over the last 10% of training" in report and text[0] in report
+
+
+def test_the_headline_is_the_first_table_a_row_per_type_with_each_algorithm_as_published(with_bound, tmp_path):
+    """One row per setting and task type: the bound, PEARL and Modular PEARL, each with the yardstick's own gap."""
+    text = make_report([with_bound], tmp_path / "out").read_text()
+    first_table = next(line for line in text.splitlines() if line.startswith("| "))
+    header = [c.strip() for c in first_table.strip("|").split("|")]
+    assert header[4:] == ["upper bound IQM [95% CI]", "pearl as published: IQM [95% CI]", "pearl's gap [95% CI]",
+                          "modular-pearl as published: IQM [95% CI]", "modular-pearl's gap [95% CI]",
+                          "best agent at this budget: IQM [95% CI]", "its gap [95% CI]"]
+    rows = _table(text, first_table)
+    assert [(r[0], r[1], r[3]) for r in rows] == [(SETTING, t, "2,000") for t in ("all", "dir", "goal")]
+    yard, _ = yardstick(group(load_runs([with_bound])))
+    gaps = {(r[1], r[4]): r[8] for r in yard.rows}
+    for row in rows:
+        assert row[4].startswith(UB + ": ") and row[4].endswith(", 3 seeds")
+        assert row[5].startswith("pearl: ") and row[6] == gaps[(row[1], "pearl")]
+        assert row[7].startswith("modular-pearl: ") and row[8] == gaps[(row[1], "modular-pearl")]
+    goal = rows[2]  # PEARL 0.55 below the bound on 'goal', Modular PEARL level with it: the best agent
+    assert goal[9].startswith("modular-pearl: ") and goal[10] == gaps[("goal", "modular-pearl")]
+
+
+def test_the_headline_takes_the_largest_budget_and_the_published_agent_not_a_variant(tmp_path):
+    root = _bounds_at_two_budgets(tmp_path)
+    for seed in range(2):
+        write_run(root, f"pearl-long-s{seed}", seed=seed, level=0.3, iterations=6,
+                  config={"num_iterations": 6, "precision": "fp32"})
+        write_run(root, f"pearl-held-s{seed}", seed=seed, level=0.7, iterations=6,
+                  config={"num_iterations": 6, "precision": "fp32", "prior_action_hold": 25})
+    write_run(root, "pearl-bf16-s0", seed=0, level=0.1, iterations=6, config={"num_iterations": 6, "precision": "bf16"})
+    write_run(root, "mpearl-s0", algo="modular-pearl", seed=0, level=0.2, config={"num_iterations": 4})
+    table, notes = headline(group(load_runs([root])))
+    assert len(table.rows) == 3 and {r[3] for r in table.rows} == {"3,000"}
+    assert all(r[4].startswith(f"{UB} num_iterations=6: ") for r in table.rows)
+    for row in table.rows:
+        assert row[5].split(":")[0] == "pearl"  # two seeds in fp32, not the bf16 seed nor the held variant
+        assert row[5].endswith(", 2 seeds") and float(row[5].split(": ")[1].split()[0]) == pytest.approx(0.3, abs=0.03)
+        assert row[7] == "not run at 3,000 steps as published" and row[8] == ""  # Modular PEARL ran at 2,000 only
+        assert row[9].startswith("pearl prior_action_hold=25: ")
+    assert "chosen on the same scores it shows" in notes[0]
+    for seed in range(2):  # PEARL at the largest budget only as a variant: no agent as published
+        (root / f"pearl-long-s{seed}" / "config.json").unlink()
+    (root / "pearl-bf16-s0" / "config.json").unlink()
+    table, _ = headline(group(load_runs([root])))
+    assert all(r[5] == "not run at 3,000 steps as published" and r[9].startswith("pearl") for r in table.rows)
+
+
+def test_no_headline_without_known_task_runs(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(2):
+        write_run(root, f"pearl-s{seed}", seed=seed)
+    assert headline(group(load_runs([root]))) == (None, [])
