@@ -398,6 +398,9 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
                 published = _published_agent([a for a in at if by_label[a][0].algo == algo], by_label)
                 if published is not None:
                     cells += [f"{published}: {scores[published][1]}", scores[published][2]]
+                elif any(runs[0].algo == algo and _budget(runs) == budget and not same_tasks(ub, runs)
+                         for runs in by_label.values()):
+                    cells += [f"at {_steps(budget)} steps only on other test tasks: not compared", ""]
                 elif any(runs[0].algo == algo for runs in by_label.values()):
                     cells += [f"not run at {_steps(budget)} steps as published", ""]
                 else:

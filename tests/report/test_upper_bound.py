@@ -331,6 +331,11 @@ def test_the_headline_takes_the_largest_budget_and_the_published_agent_not_a_var
     (root / "pearl-bf16-s0" / "config.json").unlink()
     table, _ = headline(group(load_runs([root])))
     assert all(r[5] == "not run at 3,000 steps as published" and r[9].startswith("pearl") for r in table.rows)
+    for seed in range(2):  # Modular PEARL at the budget, but scored on other test tasks than the bound's
+        write_run(root, f"mpearl-other-s{seed}", algo="modular-pearl", seed=seed, iterations=6,
+                  config={"num_iterations": 6}, tasks=6)
+    table, _ = headline(group(load_runs([root])))
+    assert all(r[7] == "at 3,000 steps only on other test tasks: not compared" for r in table.rows)
 
 
 def test_no_headline_without_known_task_runs(tmp_path):
