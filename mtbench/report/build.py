@@ -703,6 +703,12 @@ def to_html(blocks: list[Block], out: Path) -> str:
     return "\n".join(parts) + "\n"
 
 
+def _section(heading: str, intro: list[str], table: Block | None, notes: list[str]) -> list[Block]:
+    """A heading, its paragraphs, its table (where there is one) and the sentences that read the table."""
+    return [Block("h2", heading), *(Block("p", text) for text in intro), *([table] if table else []),
+            *(Block("p", text) for text in notes)]
+
+
 def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench report",
                 learned_references: str | Path | None = None) -> Path:
     """Read the run folders under ``paths`` and write the report into ``out``; returns report.md's path.
@@ -730,36 +736,28 @@ def make_report(paths: list[str | Path], out: str | Path, title: str = "mtbench 
     finals: FinalGaps = {}
     top, top_text = headline(groups, finals)
     if top is not None:
-        blocks += [Block("h2", "At each setting's largest budget"),
-                   Block("p", f"Per setting and test task type: {UPPER_BOUND_NAME} at the setting's largest budget "
-                              "(gradient steps), each algorithm as published at the same budget, and the inference "
-                              "gap (upper bound minus agent, a 95% interval from independent stratified bootstraps "
-                              "of the two agents' seeds). Every agent and budget is in the next section's table."),
-                   top]
-        blocks += [Block("p", text) for text in top_text]
+        blocks += _section("At each setting's largest budget", [
+            f"Per setting and test task type: {UPPER_BOUND_NAME} at the setting's largest budget (gradient steps), "
+            "each algorithm as published at the same budget and its inference gap, as in the next section's table, "
+            "which has every agent at every budget."], top, top_text)
     table, gap_text = yardstick(groups, finals)
     if table is not None:
-        blocks += [Block("h2", "Against the upper bound: the inference gap"),
-                   Block("p", f"{UPPER_BOUND_NAME} is PEARL's SAC told each task's features instead of inferring "
-                              "them (PEARL's config, collection and meta-test protocol otherwise): what an agent reaches "
-                              "when task inference is free. The inference gap is its final IQM minus the agent's, on the "
-                              "same per-(seed, test task) scores as the tables below, with a 95% interval from "
-                              "independent stratified bootstraps of the two agents' seeds (2000 resamples, seed 0)."),
-                   Block("p", f"{UPPER_BOUND_NAME}'s meta-test episodes all know the task, so its adaptation curve "
-                              "is flat by construction: the adaptation figure draws it as a dashed horizontal "
-                              "reference line, not as adaptation."),
-                   table]
-        blocks += [Block("p", text) for text in gap_text]
+        blocks += _section("Against the upper bound: the inference gap", [
+            f"{UPPER_BOUND_NAME} is PEARL's SAC told each task's features instead of inferring them (PEARL's config, "
+            "collection and meta-test protocol otherwise): what an agent reaches when task inference is free. The "
+            "inference gap is its final IQM minus the agent's, on the same per-(seed, test task) scores as the tables "
+            "below, with a 95% interval from independent stratified bootstraps of the two agents' seeds (2000 "
+            "resamples, seed 0).",
+            f"{UPPER_BOUND_NAME}'s meta-test episodes all know the task, so its adaptation curve is flat by "
+            "construction: the adaptation figure draws it as a dashed horizontal reference line, not as adaptation."],
+            table, gap_text)
         late, late_text = late_yardstick(groups, finals)
         if late is not None or late_text:
-            blocks += [Block("h2", f"The inference gap over the last {figures.LATE:.0%} of training"),
-                       Block("p", f"The same pairs, each (seed, test task) scored by its mean over the evaluations "
-                                  f"in the last {figures.LATE:.0%} of the run's iterations instead of the last "
-                                  "evaluation alone (18 evaluations of a 360-iteration run that evaluates every "
-                                  "second iteration). The final gap is the yardstick's; this one says whether it is "
-                                  "typical of the end of training or one evaluation's luck.")]
-            blocks += [late] if late is not None else []
-            blocks += [Block("p", text) for text in late_text]
+            blocks += _section(f"The inference gap over the last {figures.LATE:.0%} of training", [
+                f"The same pairs, each (seed, test task) scored by its mean over the evaluations in the last "
+                f"{figures.LATE:.0%} of the run's iterations instead of the last evaluation alone (18 evaluations of a "
+                "360-iteration run that evaluates every second iteration). The final gap is the yardstick's; this one "
+                "says whether it is typical of the end of training or one evaluation's luck."], late, late_text)
     blocks.append(Block("h2", "Findings"))
     blocks += [Block("p", text) for text in findings(groups)]
     blocks += [Block("h2", "Final performance"), final_table(groups)]
