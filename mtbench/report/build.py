@@ -405,7 +405,8 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
                     cells += [f"not run at {_steps(budget)} steps as published", ""]
                 else:
                     cells += ["", ""]
-            best = max(scores, key=lambda a: scores[a][0], default=None)
+            seeded = [a for a in scores if len(by_label[a]) > 1] or list(scores)  # a lucky single seed is no best
+            best = max(seeded, key=lambda a: scores[a][0], default=None)
             cells += [f"{best}: {scores[best][1]}", scores[best][2]] if best else ["", ""]
             rows.append((setting, task_type or "all", SCALE_COLUMN[scale], _steps(budget),
                          f"{ub_label}: {_ci(x, iqm)}, {_seeds(ub)}", *cells))
@@ -414,8 +415,8 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
     notes.append("An algorithm as published is its agent with every field mtbench added at the value PEARL (oyster) "
                  "ran with and PEARL's information bottleneck on; where several such agents ran (a precision, a "
                  "node count), the one whose name lists the fewest fields, then the most seeds. The best agent is "
-                 "the highest final IQM of any algorithm and variant at the budget, chosen on the same scores it "
-                 "shows, so its score is optimistic (a winner among many variants); its gap is the smallest "
+                 "the highest final IQM of any algorithm and variant at the budget (of those with two or more seeds, "
+                 "where any has), chosen on the same scores it shows, so its score is optimistic (a winner among many variants); its gap is the smallest "
                  "inference gap any agent reached here, not a held-out estimate.")
     header = ("setting", "task type", "normalised", "gradient steps",
               "upper bound IQM [95% CI]", *(c for algo in algos for c in (

@@ -317,6 +317,8 @@ def test_the_headline_takes_the_largest_budget_and_the_published_agent_not_a_var
                   config={"num_iterations": 6, "precision": "fp32", "prior_action_hold": 25})
     write_run(root, "pearl-bf16-s0", seed=0, level=0.1, iterations=6, config={"num_iterations": 6, "precision": "bf16"})
     write_run(root, "mpearl-s0", algo="modular-pearl", seed=0, level=0.2, config={"num_iterations": 4})
+    write_run(root, "pearl-lucky-s0", seed=0, level=0.95, iterations=6,  # one seed: not the best agent
+              config={"num_iterations": 6, "precision": "fp32", "prior_action_hold": 5})
     table, notes = headline(group(load_runs([root])))
     assert len(table.rows) == 3 and {r[3] for r in table.rows} == {"3,000"}
     assert all(r[4].startswith(f"{UB} num_iterations=6: ") for r in table.rows)
