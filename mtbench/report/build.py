@@ -355,7 +355,8 @@ def _published_agent(labels: list[str], by_label: dict[str, list[RunData]]) -> s
 
 
 def _seeds(runs: list[RunData]) -> str:
-    return f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+    """", N seeds" after an interval; nothing after one seed's score, which says "(one seed)" itself."""
+    return f", {len(runs)} seeds" if len(runs) > 1 else ""
 
 
 def _headline_bound(by_label: dict[str, list[RunData]]) -> str | None:
@@ -392,7 +393,7 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
                 bx, y, pair_scale, gap = _final_pair(_Comparison(setting, ub_label, "", ub, task_type, agent,
                                                                  by_label[agent], True), finals)
                 raw = "" if pair_scale == scale else " (raw returns: the two are normalised differently)"
-                scores[agent] = (iqm(y), f"{_ci(y, iqm)}, {_seeds(by_label[agent])}{raw}", _gap_cell(gap, bx, y) + raw)
+                scores[agent] = (iqm(y), _ci(y, iqm) + _seeds(by_label[agent]) + raw, _gap_cell(gap, bx, y) + raw)
             cells = []
             for algo in algos:
                 published = _published_agent([a for a in at if by_label[a][0].algo == algo], by_label)
@@ -409,7 +410,7 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
             best = max(seeded, key=lambda a: scores[a][0], default=None)
             cells += [f"{best}: {scores[best][1]}", scores[best][2]] if best else ["", ""]
             rows.append((setting, task_type or "all", SCALE_COLUMN[scale], _steps(budget),
-                         f"{ub_label}: {_ci(x, iqm)}, {_seeds(ub)}", *cells))
+                         f"{ub_label}: {_ci(x, iqm)}{_seeds(ub)}", *cells))
     if not rows:
         return None, []
     notes.append("An algorithm as published is its agent with every field mtbench added at the value PEARL (oyster) "
