@@ -417,11 +417,12 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
                  "ran with and PEARL's information bottleneck on; where several such agents ran (a precision, a "
                  "node count), the one whose name lists the fewest fields, then the most seeds. The best agent is "
                  "the highest final IQM of any algorithm and variant at the budget (of those with two or more seeds, "
-                 "where any has), chosen on the same scores it shows, so its score is optimistic (a winner among many variants); its gap is the smallest "
-                 "inference gap any agent reached here, not a held-out estimate.")
-    header = ("setting", "task type", "normalised", "gradient steps",
-              "upper bound IQM [95% CI]", *(c for algo in algos for c in (
-                  f"{AGENT_NAMES.get(algo, algo)} as published: IQM [95% CI]", f"{AGENT_NAMES.get(algo, algo)}'s gap [95% CI]")),
+                 "where any has), chosen on the same scores it shows, so its score is optimistic (a winner among "
+                 "many variants); its gap is the smallest inference gap any agent reached here, not a held-out "
+                 "estimate.")
+    names = [AGENT_NAMES.get(algo, algo) for algo in algos]
+    header = ("setting", "task type", "normalised", "gradient steps", "upper bound IQM [95% CI]",
+              *(c for name in names for c in (f"{name} as published: IQM [95% CI]", f"{name}'s gap [95% CI]")),
               "best agent at this budget: IQM [95% CI]", "its gap [95% CI]")
     return Block("table", header=header, rows=tuple(rows)), notes
 
