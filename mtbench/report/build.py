@@ -388,17 +388,20 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
         types = ub[0].types()
         for task_type in [None, *types] if len(types) > 1 else [None]:
             x, scale = score_matrix(ub, task_type)
-            scores = {}  # agent -> (its IQM, its cell, its gap cell)
-            for agent in at:
-                bx, y, pair_scale, gap = _final_pair(_Comparison(setting, ub_label, "", ub, task_type, agent,
-                                                                 by_label[agent], True), finals)
+            pairs = {agent: _final_pair(_Comparison(setting, ub_label, "", ub, task_type, agent, by_label[agent], True),
+                                        finals) for agent in at}
+
+            def shown(agent: str) -> list[str]:
+                """The agent's cell and its gap cell (the agent's interval is bootstrapped only for those shown)."""
+                bx, y, pair_scale, gap = pairs[agent]
                 raw = "" if pair_scale == scale else " (raw returns: the two are normalised differently)"
-                scores[agent] = (iqm(y), _ci(y, iqm) + _seeds(by_label[agent]) + raw, _gap_cell(gap, bx, y) + raw)
+                return [f"{agent}: {_ci(y, iqm)}{_seeds(by_label[agent])}{raw}", _gap_cell(gap, bx, y) + raw]
+
             cells = []
             for algo in algos:
                 published = _published_agent([a for a in at if by_label[a][0].algo == algo], by_label)
                 if published is not None:
-                    cells += [f"{published}: {scores[published][1]}", scores[published][2]]
+                    cells += shown(published)
                 elif any(runs[0].algo == algo and _budget(runs) == budget and not same_tasks(ub, runs)
                          for runs in by_label.values()):
                     cells += [f"at {_steps(budget)} steps only on other test tasks: not compared", ""]
@@ -406,9 +409,9 @@ def headline(groups: figures.Groups, finals: FinalGaps | None = None) -> tuple[B
                     cells += [f"not run at {_steps(budget)} steps as published", ""]
                 else:
                     cells += ["", ""]
-            seeded = [a for a in scores if len(by_label[a]) > 1] or list(scores)  # a lucky single seed is no best
-            best = max(seeded, key=lambda a: scores[a][0], default=None)
-            cells += [f"{best}: {scores[best][1]}", scores[best][2]] if best else ["", ""]
+            seeded = [a for a in at if len(by_label[a]) > 1] or at  # a lucky single seed is no best
+            best = max(seeded, key=lambda a: iqm(pairs[a][1]), default=None)
+            cells += shown(best) if best else ["", ""]
             rows.append((setting, task_type or "all", SCALE_COLUMN[scale], _steps(budget),
                          f"{ub_label}: {_ci(x, iqm)}{_seeds(ub)}", *cells))
     if not rows:
