@@ -231,8 +231,10 @@ class GraphEnsemble(nn.Module):
         h = h.reshape(k * t, b, h_size)  # every node holds these same features before the first layer
         types = structures.reshape(-1)  # edge (t, i, j) at t·N² + i·N + j
         for layer, (w, bias) in enumerate(zip(edge_w, edge_b)):
-            w_edges = w[:, types].reshape(k, t, n, n, h_size, h_size)  # [.., i, j] = W_{e_tij}
-            node_bias = bias[:, types].reshape(k, t, n, n, h_size).mean(dim=2).reshape(k * t, 1, n * h_size)
+            # index_select rather than w[:, types]: the same values, and its backward (index_add_) is
+            # cheaper than advanced indexing's (index_put_ with accumulate).
+            w_edges = w.index_select(1, types).reshape(k, t, n, n, h_size, h_size)  # [.., i, j] = W_{e_tij}
+            node_bias = bias.index_select(1, types).reshape(k, t, n, n, h_size).mean(dim=2).reshape(k * t, 1, n * h_size)
             if layer == 0:
                 # All nodes are equal, so node j's input is (mean_i W_{e_ij}) h: an H × N·H
                 # matrix instead of the N·H × N·H block matrix, 1/N of the multiply-adds.

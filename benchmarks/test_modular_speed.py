@@ -20,7 +20,10 @@ import torch
 from baselines import modular_pearl, pearl
 
 ENV = "mtbench/WheelDirGoal-v0"
-STEPS = {"fast": 100, "paper": 20}
+STEPS = {"fast": 100, "paper": 20, "long": 100}
+# (preset, precision): fp32 at `fast` and `paper`; `long`, the yardstick's budget, in both precisions
+# (its runs are bf16 where the CPU has bf16 instructions; elsewhere bf16 is emulated and slow).
+CASES = [("fast", "fp32"), ("paper", "fp32"), ("long", "fp32"), ("long", "bf16")]
 ROUNDS = 5
 
 
@@ -30,11 +33,12 @@ def collect_and_step_times(runs: list[dict], steps: int) -> tuple[float, float]:
             statistics.median(r["time_train_s"] / steps for r in runs))
 
 
-@pytest.mark.parametrize("preset", sorted(STEPS))
-def test_modular_iteration_vs_pearl_iteration(benchmark, preset):
+@pytest.mark.parametrize("preset,precision", CASES)
+def test_modular_iteration_vs_pearl_iteration(benchmark, preset, precision):
     torch.set_num_threads(1)
     steps = STEPS[preset]
-    settings = {"num_train_steps_per_itr": str(steps), "num_initial_steps": "200", "num_threads": "1"}
+    settings = {"num_train_steps_per_itr": str(steps), "num_initial_steps": "200", "num_threads": "1",
+                "precision": precision}
     steps_per_iteration = pearl.make_config(ENV, preset).num_train_steps_per_itr
     assert modular_pearl.make_config(ENV, preset).num_train_steps_per_itr == steps_per_iteration
     ours = modular_pearl.ModularPEARL(ENV, modular_pearl.make_config(ENV, preset, settings), seed=0)
@@ -58,5 +62,5 @@ def test_modular_iteration_vs_pearl_iteration(benchmark, preset):
                                 collect_ratio=round(collect_ratio, 3), steps_per_iteration=steps_per_iteration,
                                 target=1.3)
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
-    print(f"\n{preset}: Modular PEARL iteration / PEARL iteration (time): {ratio:.2f} (target at most 1.3); "
+    print(f"\n{preset} {precision}: Modular PEARL iteration / PEARL iteration (time): {ratio:.2f} (target at most 1.3); "
           f"gradient step {step_ratio:.2f}, collection {collect_ratio:.2f}, {steps_per_iteration} steps per iteration")

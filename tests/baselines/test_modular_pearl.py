@@ -76,6 +76,7 @@ def test_graph_net_equals_message_passing_written_node_by_node():
     structures = torch.tensor([[0, 1, 1, 0, 0, 1, 1, 1, 0], [1, 1, 0, 0, 1, 0, 0, 0, 1]])
     in_w, in_b, edge_w, edge_b, out_w, out_b = net.params()
     out = net(x, structures)
+    expected = torch.empty_like(out)
     for member in range(k):
         for t in range(2):
             h = [torch.relu(x[t] @ in_w[member] + in_b[member])] * nodes
@@ -83,8 +84,13 @@ def test_graph_net_equals_message_passing_written_node_by_node():
                 h = [torch.relu(sum(h[i] @ edge_w[layer, member, structures[t, i * nodes + j]]
                                     + edge_b[layer, member, structures[t, i * nodes + j]]
                                     for i in range(nodes)) / nodes) for j in range(nodes)]
-            expected = sum(h) / nodes @ out_w[member] + out_b[member]
-            torch.testing.assert_close(out[member, t], expected)
+            expected[member, t] = sum(h) / nodes @ out_w[member] + out_b[member]
+    torch.testing.assert_close(out, expected)
+    # and the same gradients: each edge type's weights sum what every edge of that type passes back
+    weights = torch.randn_like(out)
+    for got, want in zip(torch.autograd.grad((out * weights).sum(), net.params()),
+                         torch.autograd.grad((expected * weights).sum(), net.params())):
+        torch.testing.assert_close(got, want)
 
 
 def test_product_of_categoricals_equals_a_direct_computation():
