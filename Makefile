@@ -17,9 +17,8 @@ $(STAMP): pyproject.toml
 # Wheel-Dir-Goal (balanced reward, `demo` preset, one after the other with both cores each), and
 # their report beside the committed reference runs at `fast` (3 seeds each of PEARL, Modular PEARL and
 # known-task SAC) and at the yardstick's budget, `long` (3 seeds each of known-task SAC, of PEARL in
-# oyster's config, the demo's, and of PEARL's belief variant with relabelling across types; Modular
-# PEARL's seeds made so far): what a
-# short run does, and what 30k and 180k gradient steps reach. About 8 minutes on 2 cores. runs/demo is remade
+# oyster's config, the demo's, of PEARL's belief variant with relabelling across types, and of Modular
+# PEARL): what a short run does, and what 30k and 180k gradient steps reach. About 8 minutes on 2 cores. runs/demo is remade
 # each time.
 DEMO := runs/demo
 DEMO_ENV := --env mtbench/WheelDirGoal-v0 --preset demo --seed 0 --set reward_mode=balanced

@@ -355,7 +355,7 @@ def _published_agent(labels: list[str], by_label: dict[str, list[RunData]]) -> s
 
 
 def _seeds(runs: list[RunData]) -> str:
-    """", N seeds" after an interval; nothing after one seed's score, which says "(one seed)" itself."""
+    """The ", N seeds" that follows an interval; empty for one seed, whose score says "(one seed)" itself."""
     return f", {len(runs)} seeds" if len(runs) > 1 else ""
 
 
