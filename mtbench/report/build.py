@@ -11,6 +11,7 @@ import base64
 import dataclasses
 import html
 import itertools
+import math
 import re
 import shutil
 from dataclasses import dataclass
@@ -561,7 +562,57 @@ def findings(groups: figures.Groups) -> list[str]:
                            f"{poi}.")
             else:
                 out.append(f"{setting}: no clear difference between {a} and {b} (IQM intervals overlap); {poi}.")
-    return out + reward_mode_findings(groups)
+    return out + reward_mode_findings(groups) + annealing_findings(groups)
+
+
+def _late_mean(run: RunData, column: str) -> float:
+    """A progress column's mean over the last ``figures.LATE`` of the run's iterations (NaN where not logged)."""
+    it, values = run.column("iteration"), run.column(column)
+    first = it[-1] + 1 - max(1, math.ceil(figures.LATE * (it[-1] + 1)))
+    late = values[it >= first]
+    return float(np.mean(late)) if np.isfinite(late).any() else float("nan")
+
+
+def annealing_findings(groups: figures.Groups) -> list[str]:
+    """Per Modular PEARL setting, what its structures did over the last ``figures.LATE`` of training, seed by
+    seed: the share of train tasks whose structure changed per iteration, and the type-structure mutual
+    information against its shuffled-type chance level; seeds whose structures nearly froze are named."""
+    out = []
+    for setting, by_label in groups.items():
+        for label, runs in by_label.items():
+            runs = [r for r in runs if "anneal_structures_changed" in r.progress]
+            if not runs:
+                continue
+            runs = sorted(runs, key=lambda r: r.seed)
+            changed = [_late_mean(r, "anneal_structures_changed") for r in runs]
+            mi = [_late_mean(r, "anneal_structure_type_mi") for r in runs]
+            chance = [_late_mean(r, "anneal_structure_type_mi_chance") for r in runs]
+            seeds = " / ".join(str(r.seed) for r in runs)
+            types = runs[0].types()
+            text = (f"{setting}, {label}: over the last {figures.LATE:.0%} of training, seed{'s' if len(runs) > 1 else ''} "
+                    f"{seeds}: structures changed on {' / '.join(f'{c:.0%}' for c in changed)} of train tasks per "
+                    "iteration")
+            if len(types) > 1:  # with one type the mutual information is 0 whatever the structures do
+                text += f"; I(type; structure) {' / '.join(f'{m:.3f}' for m in mi)} nats"
+                if any(np.isfinite(chance)):
+                    text += f", {' / '.join('n/a' if np.isnan(c) else f'{c:.3f}' for c in chance)} with the types shuffled"
+                text += f" (log {len(types)} = {math.log(len(types)):.2f} nats: the types fully separated)"
+            text += "."
+            level = [(str(r.seed), c) for r, m, c in zip(runs, mi, chance) if len(types) > 1 and m <= c + 1e-9]
+            trivial = [seed for seed, c in level if c >= math.log(len(types)) - 1e-6]
+            chance_level = [seed for seed, c in level if seed not in trivial]
+            if trivial:  # one train task per type: every distinct assignment separates them, shuffled or not
+                text += (f" On seed{'s' if len(trivial) > 1 else ''} {', '.join(trivial)} the structures separate the "
+                         "types fully, but so do shuffled types: with so few train tasks any distinct structures do.")
+            if chance_level:
+                text += (f" On seed{'s' if len(chance_level) > 1 else ''} {', '.join(chance_level)} it is no higher than "
+                         "with the types shuffled: the structures say nothing about the type beyond chance.")
+            frozen = [str(r.seed) for r, c in zip(runs, changed) if c < figures.FROZEN]
+            if frozen:
+                text += (f" The structures of seed{'s' if len(frozen) > 1 else ''} {', '.join(frozen)} nearly froze "
+                         f"(under {figures.FROZEN:.0%} changed per iteration): the annealing no longer moved them.")
+            out.append(text)
+    return out
 
 
 def naming_notes(runs: list[RunData]) -> list[str]:

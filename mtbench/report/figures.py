@@ -217,6 +217,7 @@ def final_records(run: RunData, split: str = "test") -> list[dict]:
 
 
 LATE = 0.1  # the late-training window: the last tenth of a run's iterations
+FROZEN = 0.1  # Modular PEARL's structures have nearly frozen where fewer train tasks' change per iteration
 
 
 def late_iterations(run: RunData) -> list[int]:
@@ -294,7 +295,8 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
             if "anneal_temperature" in r.progress]
     if not runs:
         return None
-    fig, axes = plt.subplots(1, 3, figsize=(10.4, 3.6))
+    fig, grid = plt.subplots(2, 2, figsize=(10.4, 7.0))
+    axes = grid.ravel()
     fig.suptitle("Modular PEARL's annealing")
     colors = agent_colors(groups)
     keys = sorted({(s, lab) for s, lab, _ in runs})
@@ -313,18 +315,23 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
         axes[2].plot(it, run.column("anneal_structure_type_mi"), ls, color=c, alpha=0.8)
         if "anneal_structure_type_mi_chance" in run.progress:
             axes[2].plot(it, run.column("anneal_structure_type_mi_chance"), ":", color=c, alpha=0.8)
+        axes[3].plot(it, run.column("anneal_structures_changed"), ls, color=c, alpha=0.8)
+    axes[3].axhline(FROZEN, color="grey", lw=0.8, ls=":")
+    axes[3].set_ylim(0, 1.02)
     axes[0].set_yscale("log")
     axes[0].set_ylabel("training temperature τ (loss units)")
     axes[1].set_yscale("log")
     axes[1].set_ylabel("acceptance rate of worse proposals")
     axes[2].set_ylabel("I(task type; structure) (nats)")
+    axes[3].set_ylabel("share of train tasks")
     chance = any("anneal_structure_type_mi_chance" in run.progress for _, _, run in runs)
     titles = ("Temperature", "Accepted worse proposals (dotted: target)",
-              "Structure separates types" + (" (dotted: chance)" if chance else ""))
+              "Structure separates types" + (" (dotted: chance)" if chance else ""),
+              f"Structures changed (dotted: {FROZEN:.0%}, frozen below)")
     for ax, title in zip(axes, titles):
         ax.set_xlabel("iteration")
         ax.set_title(title, fontsize=10)
-    # One legend below the three panels, which draw the same runs.
+    # One legend below the four panels, which draw the same runs.
     fig.legend(*axes[0].get_legend_handles_labels(), loc="upper center", bbox_to_anchor=(0.5, 0), fontsize=8,
                ncols=min(len(keys), 2), frameon=False)
     _save(fig, path)
@@ -332,8 +339,9 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
             "against its target (dotted), and the mutual information between a train task's type and "
             "its persistent structure (log 2 = 0.69 nats means two types fully separated), dotted: the "
             "same estimate with the types shuffled across tasks, what it reads when structures carry "
-            "nothing about types (runs made before this was logged have no dotted line). One line "
-            "per seed.")
+            "nothing about types (runs made before this was logged have no dotted line), and the share "
+            "of train tasks whose structure the iteration's annealing step changed: below the dotted "
+            f"{FROZEN:.0%} the structures have nearly frozen, and the findings name such seeds. One line per seed.")
 
 
 # ------------------------------------------------------------------------------------------ paths

@@ -18,12 +18,13 @@ TEST_TASKS = 4  # task i has type TYPES[i % 2]
 
 def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False,
               env="mtbench/WheelDirGoal-v0", types=TYPES, tasks=TEST_TASKS, references=True, preset="fast",
-              steps_per_iteration=1000, top=None):
+              steps_per_iteration=1000, top=None, anneal_columns=None):
     """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower).
 
     Test task i has type ``types[i % len(types)]``; the second type is the one ``goal_gap`` lowers.
     ``references=False`` writes no references.json, as for a family without an oracle. ``top`` adds
-    keys to config.json beside "config" (``tasks``, ``diagnostic``).
+    keys to config.json beside "config" (``tasks``, ``diagnostic``). ``anneal_columns`` adds annealing
+    columns, each a list of one value per iteration.
     """
     run = root / name
     run.mkdir(parents=True)
@@ -41,6 +42,7 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
                *(f"return_test_{t}" for t in types), *(["normalized_test"] if references else []), "loss_qf"]
     if anneal:
         columns += ["anneal_temperature", "anneal_accept_worse", "anneal_target_rate", "anneal_structure_type_mi"]
+        columns += [c for c in anneal_columns or {} if c not in columns]
     lines = []
     with open(run / "progress.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
@@ -64,6 +66,7 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
             if anneal:
                 row.update(anneal_temperature=0.1 / (it + 1), anneal_accept_worse=0.3 / (it + 1),
                            anneal_target_rate=0.3 / (it + 1), anneal_structure_type_mi=0.1 * it)
+                row.update({c: values[it] for c, values in (anneal_columns or {}).items()})
             writer.writerow(row)
     (run / "eval.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
     return run
@@ -117,6 +120,39 @@ def test_scores_are_normalised_per_task_and_findings_state_the_gaps(runs):
     # ... with the probability of improvement beside it, whose interval is far from 0.5 here.
     poi = re.search(r"P\(modular-pearl > pearl\) = ([0-9.]+) \[([0-9.]+), ([0-9.]+)\]", text)
     assert poi and float(poi.group(3)) < 0.5 and "includes 0.5" not in text
+
+
+def test_findings_say_per_seed_what_the_structures_did_late_in_training_and_name_frozen_ones(tmp_path):
+    root = tmp_path / "runs"
+    log2 = float(np.log(2))
+    late = {  # seed: (structures changed, type MI, its shuffled-type level), per iteration; the last is the window
+        0: ([0.1, 0.2, 0.4, 0.5], [0.0, 0.1, 0.2, 0.3], [0.05] * 4),  # moving, above chance
+        1: ([0.9, 0.9, 0.9, 0.05], [0.3, 0.3, 0.3, 0.01], [0.05] * 4),  # froze at the end, at chance
+        2: ([0.5] * 4, [log2] * 4, [log2] * 4),  # one task per type: separated, and so are shuffled types
+    }
+    for seed, (changed, mi, chance) in late.items():
+        write_run(root, f"mpearl-s{seed}", algo="modular-pearl", seed=seed, anneal=True,
+                  anneal_columns={"anneal_structures_changed": changed, "anneal_structure_type_mi": mi,
+                                  "anneal_structure_type_mi_chance": chance})
+    write_run(root, "pearl-s0", seed=0)  # no annealing: no such finding
+    text = [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
+    assert len(text) == 1 and text[0].startswith("WheelDirGoal-v0 [balanced], modular-pearl: over the last 10%")
+    assert "seeds 0 / 1 / 2: structures changed on 50% / 5% / 50% of train tasks" in text[0]
+    assert "I(type; structure) 0.300 / 0.010 / 0.693 nats, 0.050 / 0.050 / 0.693 with the types shuffled" in text[0]
+    assert "On seed 2 the structures separate the types fully, but so do shuffled types" in text[0]
+    assert "On seed 1 it is no higher than with the types shuffled" in text[0]
+    assert "The structures of seed 1 nearly froze (under 10% changed per iteration)" in text[0]
+
+
+def test_annealing_findings_leave_out_what_a_run_did_not_log(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "mpearl-s0", algo="modular-pearl", anneal=True)  # made before structures_changed was logged
+    assert not [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
+    write_run(root, "one-s0", algo="modular-pearl", anneal=True, env="mtbench/WheelDir-v0", types=("dir",),
+              anneal_columns={"anneal_structures_changed": [0.0] * 4})
+    text = [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
+    assert len(text) == 1 and "I(type" not in text[0]  # one type: the mutual information is 0 whatever happens
+    assert "seed 0: structures changed on 0% of train tasks" in text[0] and "seed 0 nearly froze" in text[0]
 
 
 def test_runs_of_different_configs_are_different_agents(tmp_path):
