@@ -575,8 +575,9 @@ def _late_mean(run: RunData, column: str) -> float:
 
 def annealing_findings(groups: figures.Groups) -> list[str]:
     """Per Modular PEARL setting, what its structures did over the last ``figures.LATE`` of training, seed by
-    seed: the share of train tasks whose structure changed per iteration, and the type-structure mutual
-    information against its shuffled-type chance level; seeds whose structures nearly froze are named."""
+    seed: the share of train tasks whose structure changed per iteration, the share of the proposals that
+    changed a structure and did not raise the loss (accepted whatever the temperature), and the type-structure
+    mutual information against its shuffled-type level; seeds whose structures nearly froze are named."""
     out = []
     for setting, by_label in groups.items():
         for label, runs in by_label.items():
@@ -592,6 +593,10 @@ def annealing_findings(groups: figures.Groups) -> list[str]:
             text = (f"{setting}, {label}: over the last {figures.LATE:.0%} of training, seed{'s' if len(runs) > 1 else ''} "
                     f"{seeds}: structures changed on {' / '.join(f'{c:.0%}' for c in changed)} of train tasks per "
                     "iteration")
+            improving = [_late_mean(r, "anneal_improving") for r in runs]
+            if all(np.isfinite(improving)):
+                text += (f"; {' / '.join(f'{x:.0%}' for x in improving)} of the proposals that changed a structure "
+                         "did not raise the critic loss on their step's batch")
             if len(types) > 1:  # with one type the mutual information is 0 whatever the structures do
                 text += f"; I(type; structure) {' / '.join(f'{m:.3f}' for m in mi)} nats"
                 if any(np.isfinite(chance)):

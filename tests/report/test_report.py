@@ -125,19 +125,21 @@ def test_scores_are_normalised_per_task_and_findings_state_the_gaps(runs):
 def test_findings_say_per_seed_what_the_structures_did_late_in_training_and_name_frozen_ones(tmp_path):
     root = tmp_path / "runs"
     log2 = float(np.log(2))
-    late = {  # seed: (structures changed, type MI, its shuffled-type level), per iteration; the last is the window
-        0: ([0.1, 0.2, 0.4, 0.5], [0.0, 0.1, 0.2, 0.3], [0.05] * 4),  # moving, above chance
-        1: ([0.9, 0.9, 0.9, 0.05], [0.3, 0.3, 0.3, 0.01], [0.05] * 4),  # froze at the end, at chance
-        2: ([0.5] * 4, [log2] * 4, [log2] * 4),  # one task per type: separated, and so are shuffled types
+    late = {  # seed: (structures changed, proposals not worse, type MI, its shuffled-type level), per iteration;
+        # the last iteration is the window
+        0: ([0.1, 0.2, 0.4, 0.5], [0.4] * 4, [0.0, 0.1, 0.2, 0.3], [0.05] * 4),  # moving, above chance
+        1: ([0.9, 0.9, 0.9, 0.05], [0.5, 0.5, 0.5, 0.02], [0.3, 0.3, 0.3, 0.01], [0.05] * 4),  # froze, at chance
+        2: ([0.5] * 4, [0.25] * 4, [log2] * 4, [log2] * 4),  # one task per type: separated, and so are shuffled types
     }
-    for seed, (changed, mi, chance) in late.items():
+    for seed, (changed, improving, mi, chance) in late.items():
         write_run(root, f"mpearl-s{seed}", algo="modular-pearl", seed=seed, anneal=True,
-                  anneal_columns={"anneal_structures_changed": changed, "anneal_structure_type_mi": mi,
-                                  "anneal_structure_type_mi_chance": chance})
+                  anneal_columns={"anneal_structures_changed": changed, "anneal_improving": improving,
+                                  "anneal_structure_type_mi": mi, "anneal_structure_type_mi_chance": chance})
     write_run(root, "pearl-s0", seed=0)  # no annealing: no such finding
     text = [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
     assert len(text) == 1 and text[0].startswith("WheelDirGoal-v0 [balanced], modular-pearl: over the last 10%")
     assert "seeds 0 / 1 / 2: structures changed on 50% / 5% / 50% of train tasks" in text[0]
+    assert "40% / 2% / 25% of the proposals that changed a structure did not raise the critic loss" in text[0]
     assert "I(type; structure) 0.300 / 0.010 / 0.693 nats, 0.050 / 0.050 / 0.693 with the types shuffled" in text[0]
     assert "On seed 2 the structures separate the types fully, but so do shuffled types" in text[0]
     assert "On seed 1 it is no higher than with the types shuffled" in text[0]
@@ -152,6 +154,7 @@ def test_annealing_findings_leave_out_what_a_run_did_not_log(tmp_path):
               anneal_columns={"anneal_structures_changed": [0.0] * 4})
     text = [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
     assert len(text) == 1 and "I(type" not in text[0]  # one type: the mutual information is 0 whatever happens
+    assert "proposals" not in text[0]  # not logged
     assert "seed 0: structures changed on 0% of train tasks" in text[0] and "seed 0 nearly froze" in text[0]
 
 
