@@ -217,7 +217,7 @@ def final_records(run: RunData, split: str = "test") -> list[dict]:
 
 
 LATE = 0.1  # the late-training window: the last tenth of a run's iterations
-FROZEN = 0.1  # Modular PEARL's structures have nearly frozen where fewer train tasks' change per iteration
+FROZEN = 0.1  # Modular PEARL's structures have nearly frozen where a smaller share of them changes per iteration
 
 
 def late_iterations(run: RunData) -> list[int]:
@@ -340,7 +340,7 @@ def modular_diagnostics(groups: Groups, path: Path) -> str | None:
             "its persistent structure (log 2 = 0.69 nats means two types fully separated), dotted: the "
             "same estimate with the types shuffled across tasks, what it reads when structures carry "
             "nothing about types (runs made before this was logged have no dotted line), and the share "
-            "of train tasks whose structure the iteration's annealing step changed: below the dotted "
+            "of train tasks whose structure the iteration's annealing steps changed: below the dotted "
             f"{FROZEN:.0%} the structures have nearly frozen, and the findings name such seeds. One line per seed.")
 
 
