@@ -562,7 +562,7 @@ def findings(groups: figures.Groups) -> list[str]:
                            f"{poi}.")
             else:
                 out.append(f"{setting}: no clear difference between {a} and {b} (IQM intervals overlap); {poi}.")
-    return out + reward_mode_findings(groups) + annealing_findings(groups)
+    return out + reward_mode_findings(groups) + collapse_findings(groups) + annealing_findings(groups)
 
 
 def _late_mean(run: RunData, column: str) -> float:
@@ -571,6 +571,39 @@ def _late_mean(run: RunData, column: str) -> float:
     first = it[-1] + 1 - max(1, math.ceil(figures.LATE * (it[-1] + 1)))
     late = values[it >= first]
     return float(np.mean(late)) if np.isfinite(late).any() else float("nan")
+
+
+def collapse_findings(groups: figures.Groups) -> list[str]:
+    """Per agent and setting with the information bottleneck, the seeds whose posterior over z is the prior
+    over the last ``figures.LATE`` of training (mean |mu| under ``figures.COLLAPSED_MEAN``, variance over
+    ``figures.COLLAPSED_VAR``, against the prior's 0 and 1): there z carries nothing about the task, whatever
+    the context, and the agent acts as one policy for every task of the setting."""
+    out = []
+    for setting, by_label in groups.items():
+        for label, runs in by_label.items():
+            runs = sorted((r for r in runs if r.config.get("use_information_bottleneck", True)
+                           and r.config.get("latent", True) is not False
+                           and "latent_z_var" in r.progress and "latent_z_mean_abs" in r.progress),
+                          key=lambda r: r.seed)
+            stats = [(r, _late_mean(r, "latent_z_mean_abs"), _late_mean(r, "latent_z_var")) for r in runs]
+            collapsed = [(r, m, v) for r, m, v in stats if m < figures.COLLAPSED_MEAN and v > figures.COLLAPSED_VAR]
+            if not collapsed:
+                continue
+            scores, normalised = score_matrix(runs, None)
+            final = dict(zip((r.path for r in runs), scores.mean(axis=1)))
+            what = {"oracle": "oracle-normalised", "learned": "normalised with the learned reference",
+                    "": "return"}[normalised]
+            names = ", ".join(str(r.seed) for r, _, _ in collapsed)
+            text = (f"{setting}, {label}: z collapsed to the prior on seed{'s' if len(collapsed) > 1 else ''} {names} of "
+                    f"{len(runs)}: over the last {figures.LATE:.0%} of training the posterior's mean |mu| is "
+                    f"{' / '.join(f'{m:.3f}' for _, m, _ in collapsed)} and its variance "
+                    f"{' / '.join(f'{v:.3f}' for _, _, v in collapsed)} (the prior's: 0 and 1), so z tells the policy "
+                    f"nothing about the task. Final score ({what}, mean over test tasks): "
+                    f"{' / '.join(f'{final[r.path]:.3f}' for r, _, _ in collapsed)}")
+            others = [final[r.path] for r in runs if all(r is not c for c, _, _ in collapsed)]
+            text += f", against {' / '.join(f'{x:.3f}' for x in others)} for the other seeds." if others else "."
+            out.append(text)
+    return out
 
 
 def annealing_findings(groups: figures.Groups) -> list[str]:

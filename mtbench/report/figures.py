@@ -217,6 +217,7 @@ def final_records(run: RunData, split: str = "test") -> list[dict]:
 
 
 LATE = 0.1  # the late-training window: the last tenth of a run's iterations
+COLLAPSED_MEAN, COLLAPSED_VAR = 0.1, 0.9  # a posterior whose mean |mu| and variance are this near the prior's 0 and 1
 FROZEN = 0.1  # Modular PEARL's structures have nearly frozen where a smaller share of them changes per iteration
 
 

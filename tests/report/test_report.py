@@ -18,13 +18,13 @@ TEST_TASKS = 4  # task i has type TYPES[i % 2]
 
 def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=None, iterations=4, anneal=False,
               env="mtbench/WheelDirGoal-v0", types=TYPES, tasks=TEST_TASKS, references=True, preset="fast",
-              steps_per_iteration=1000, top=None, anneal_columns=None):
+              steps_per_iteration=1000, top=None, extra_columns=None):
     """A run folder whose test returns climb to ``level`` of the oracle ('goal' tasks ``goal_gap`` lower).
 
     Test task i has type ``types[i % len(types)]``; the second type is the one ``goal_gap`` lowers.
     ``references=False`` writes no references.json, as for a family without an oracle. ``top`` adds
-    keys to config.json beside "config" (``tasks``, ``diagnostic``). ``anneal_columns`` adds annealing
-    columns, each a list of one value per iteration.
+    keys to config.json beside "config" (``tasks``, ``diagnostic``). ``extra_columns`` adds progress
+    columns (annealing, latent statistics), each a list of one value per iteration.
     """
     run = root / name
     run.mkdir(parents=True)
@@ -42,7 +42,7 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
                *(f"return_test_{t}" for t in types), *(["normalized_test"] if references else []), "loss_qf"]
     if anneal:
         columns += ["anneal_temperature", "anneal_accept_worse", "anneal_target_rate", "anneal_structure_type_mi"]
-        columns += [c for c in anneal_columns or {} if c not in columns]
+    columns += [c for c in extra_columns or {} if c not in columns]
     lines = []
     with open(run / "progress.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
@@ -66,7 +66,7 @@ def write_run(root, name, algo="pearl", seed=0, level=0.5, goal_gap=0.0, config=
             if anneal:
                 row.update(anneal_temperature=0.1 / (it + 1), anneal_accept_worse=0.3 / (it + 1),
                            anneal_target_rate=0.3 / (it + 1), anneal_structure_type_mi=0.1 * it)
-                row.update({c: values[it] for c, values in (anneal_columns or {}).items()})
+            row.update({c: values[it] for c, values in (extra_columns or {}).items()})
             writer.writerow(row)
     (run / "eval.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
     return run
@@ -133,7 +133,7 @@ def test_findings_say_per_seed_what_the_structures_did_late_in_training_and_name
     }
     for seed, (changed, improving, mi, chance) in late.items():
         write_run(root, f"mpearl-s{seed}", algo="modular-pearl", seed=seed, anneal=True,
-                  anneal_columns={"anneal_structures_changed": changed, "anneal_improving": improving,
+                  extra_columns={"anneal_structures_changed": changed, "anneal_improving": improving,
                                   "anneal_structure_type_mi": mi, "anneal_structure_type_mi_chance": chance})
     write_run(root, "pearl-s0", seed=0)  # no annealing: no such finding
     text = [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
@@ -146,12 +146,31 @@ def test_findings_say_per_seed_what_the_structures_did_late_in_training_and_name
     assert "The structures of seed 1 nearly froze (under 10% changed per iteration)" in text[0]
 
 
+def test_findings_name_the_seeds_whose_posterior_collapsed_to_the_prior(tmp_path):
+    root = tmp_path / "runs"
+    latent = {0: ([0.5, 0.01, 0.005, 0.004], [0.5, 0.99, 0.999, 0.998]),  # collapsed (the last iteration counts)
+              1: ([0.0, 0.5, 1.5, 1.8], [1.0, 0.5, 0.01, 0.008]),  # began at the prior and left it
+              2: ([0.02] * 4, [0.95] * 4)}  # collapsed throughout
+    for seed, (mean_abs, var) in latent.items():
+        write_run(root, f"pearl-s{seed}", seed=seed, level=0.2 if seed != 1 else 0.8,
+                  extra_columns={"latent_z_mean_abs": mean_abs, "latent_z_var": var})
+        # Without the bottleneck the variance is 0 and the mean whatever it is: never read as collapse.
+        write_run(root, f"noib-s{seed}", seed=seed, config={"use_information_bottleneck": False},
+                  extra_columns={"latent_z_mean_abs": [0.0] * 4, "latent_z_var": [1.0] * 4})
+    text = [t for t in findings(group(load_runs([root]))) if "collapsed to the prior" in t]
+    assert len(text) == 1 and text[0].startswith("WheelDirGoal-v0 [balanced], pearl: z collapsed to the prior on "
+                                                 "seeds 0, 2 of 3")
+    assert "mean |mu| is 0.004 / 0.020 and its variance 0.998 / 0.950" in text[0]
+    final = re.search(r"mean over test tasks\): ([0-9.]+) / ([0-9.]+), against ([0-9.]+) for the other seeds", text[0])
+    assert final and float(final.group(3)) > 0.7 > 0.3 > max(float(final.group(1)), float(final.group(2)))
+
+
 def test_annealing_findings_leave_out_what_a_run_did_not_log(tmp_path):
     root = tmp_path / "runs"
     write_run(root, "mpearl-s0", algo="modular-pearl", anneal=True)  # made before structures_changed was logged
     assert not [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
     write_run(root, "one-s0", algo="modular-pearl", anneal=True, env="mtbench/WheelDir-v0", types=("dir",),
-              anneal_columns={"anneal_structures_changed": [0.0] * 4})
+              extra_columns={"anneal_structures_changed": [0.0] * 4})
     text = [t for t in findings(group(load_runs([root]))) if "structures changed" in t]
     assert len(text) == 1 and "I(type" not in text[0]  # one type: the mutual information is 0 whatever happens
     assert "proposals" not in text[0]  # not logged
