@@ -568,8 +568,7 @@ def findings(groups: figures.Groups) -> list[str]:
 def _late_mean(run: RunData, column: str) -> float:
     """A progress column's mean over the last ``figures.LATE`` of the run's iterations (NaN where not logged)."""
     it, values = run.column("iteration"), run.column(column)
-    first = it[-1] + 1 - max(1, math.ceil(figures.LATE * (it[-1] + 1)))
-    late = values[it >= first]
+    late = values[it >= figures.late_start(int(it[-1]))]
     return float(np.mean(late)) if np.isfinite(late).any() else float("nan")
 
 
@@ -600,7 +599,7 @@ def collapse_findings(groups: figures.Groups) -> list[str]:
                     f"{' / '.join(f'{v:.3f}' for _, _, v in collapsed)} (the prior's: 0 and 1), so z tells the policy "
                     f"nothing about the task. Final score ({what}, mean over test tasks): "
                     f"{' / '.join(f'{final[r.path]:.3f}' for r, _, _ in collapsed)}")
-            others = [final[r.path] for r in runs if all(r is not c for c, _, _ in collapsed)]
+            others = [final[r.path] for r in runs if r.path not in {c.path for c, _, _ in collapsed}]
             text += f", against {' / '.join(f'{x:.3f}' for x in others)} for the other seeds." if others else "."
             out.append(text)
     return out

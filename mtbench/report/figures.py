@@ -221,11 +221,15 @@ COLLAPSED_MEAN, COLLAPSED_VAR = 0.1, 0.9  # a posterior whose mean |mu| and vari
 FROZEN = 0.1  # Modular PEARL's structures have nearly frozen where a smaller share of them changes per iteration
 
 
+def late_start(last: int) -> int:
+    """The first iteration of the last ``LATE`` of a run whose last iteration is ``last`` (at least ``last``)."""
+    return last + 1 - max(1, math.ceil(LATE * (last + 1)))
+
+
 def late_iterations(run: RunData) -> list[int]:
     """The evaluated iterations in the last ``LATE`` of the run's iterations (at least the last one): with
     ``eval_every`` 2, the last 18 evaluations of a 360-iteration run."""
-    last = run.evaluated_iterations[-1]
-    first = last + 1 - max(1, math.ceil(LATE * (last + 1)))
+    first = late_start(run.evaluated_iterations[-1])
     return [it for it in run.evaluated_iterations if it >= first]
 
 
